@@ -1,0 +1,13 @@
+//! The DEM engine: state, force kernels, integrators and the step loop.
+
+pub mod beam;
+pub mod contact;
+pub mod energy;
+pub mod guards;
+pub mod integrate;
+pub mod math;
+pub mod neighbors;
+pub mod reduce;
+pub mod simulation;
+pub mod state;
+pub mod target;

@@ -1,0 +1,187 @@
+//! Structure-of-arrays simulation state: particles and beams (model.md §1, §2).
+//!
+//! Everything here is plain data. The kernels in `beam`, `contact` and `integrate` are free
+//! functions over these slices.
+
+use super::math::{Mat3, Quat, Vec3};
+
+/// Rigid spheres, one entry per particle in every array.
+#[derive(Clone, Debug, Default)]
+pub struct Particles {
+    /// Sphere radius \[m].
+    pub radius: Vec<f64>,
+    /// Mass \[kg].
+    pub mass: Vec<f64>,
+    /// Moment of inertia of a solid sphere, 2/5 m R² \[kg·m²].
+    pub inertia: Vec<f64>,
+    /// Centre position \[m].
+    pub pos: Vec<Vec3>,
+    /// Centre velocity \[m/s].
+    pub vel: Vec<Vec3>,
+    /// Orientation, body → lab (not necessarily unit between predictor and corrector).
+    pub quat: Vec<Quat>,
+    /// Lab-frame angular velocity \[rad/s].
+    pub angvel: Vec<Vec3>,
+    /// Body → lab rotation matrix, computed once per step from `quat`.
+    pub rot: Vec<Mat3>,
+    /// Total force of the current evaluation \[N].
+    pub force: Vec<Vec3>,
+    /// Total torque of the current evaluation, lab frame \[N·m].
+    pub torque: Vec<Vec3>,
+}
+
+impl Particles {
+    pub fn len(&self) -> usize {
+        self.radius.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.radius.is_empty()
+    }
+
+    /// Adds a sphere of uniform density at rest orientation.
+    pub fn push(&mut self, radius_m: f64, density_kg_per_m3: f64, pos: Vec3, vel: Vec3, angvel: Vec3) {
+        let mass = density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3);
+        self.radius.push(radius_m);
+        self.mass.push(mass);
+        self.inertia.push(0.4 * mass * radius_m * radius_m);
+        self.pos.push(pos);
+        self.vel.push(vel);
+        self.quat.push(Quat::identity());
+        self.angvel.push(angvel);
+        self.rot.push(Mat3::identity());
+        self.force.push(Vec3::zeros());
+        self.torque.push(Vec3::zeros());
+    }
+
+    /// Recomputes every rotation matrix from the current quaternion (once per step).
+    pub fn update_rotations(&mut self) {
+        use rayon::prelude::*;
+        self.rot
+            .par_iter_mut()
+            .zip(self.quat.par_iter())
+            .for_each(|(r, q)| *r = super::math::rotation_matrix(q));
+    }
+
+    pub fn total_mass(&self) -> f64 {
+        self.mass.iter().sum()
+    }
+}
+
+/// Why a beam failed: which term of the criterion of model.md §3 was larger.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FailureMode {
+    Strain,
+    Bending,
+}
+
+/// Euler–Bernoulli beams on particle pairs (model.md §2).
+#[derive(Clone, Debug, Default)]
+pub struct Beams {
+    /// Particle indices of the two ends, i then j; the beam axis points from i to j.
+    pub ends: Vec<[u32; 2]>,
+    /// Rest length l0 \[m].
+    pub rest_length: Vec<f64>,
+    /// The beam axis in each end's body frame at creation, n_i and n_j (model.md §2.4).
+    pub axis_body: Vec<[Vec3; 2]>,
+    /// A reference direction ⊥ the axis in each end's body frame, u_i and u_j, for torsion.
+    pub ref_body: Vec<[Vec3; 2]>,
+    /// Strain threshold ε_th (dimensionless).
+    pub strain_threshold: Vec<f64>,
+    /// Bending threshold θ_th \[rad].
+    pub bending_threshold: Vec<f64>,
+    pub intact: Vec<bool>,
+    /// Simulated time of failure \[s]; NaN while intact.
+    pub failure_time: Vec<f64>,
+}
+
+impl Beams {
+    pub fn len(&self) -> usize {
+        self.ends.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.ends.is_empty()
+    }
+
+    /// Creates a beam between particles `i` and `j` in their current configuration, so that it is
+    /// unstressed: l0 is the current distance and the reference axes are the current chord
+    /// expressed in each body frame (the reset of model.md §7 step 6).
+    pub fn push_unstressed(
+        &mut self,
+        particles: &Particles,
+        i: usize,
+        j: usize,
+        strain_threshold: f64,
+        bending_threshold_rad: f64,
+    ) {
+        let d = particles.pos[j] - particles.pos[i];
+        let l0 = d.norm();
+        let x = d / l0;
+        // Any unit vector ⊥ x, shared by both ends; pick the lab axis least aligned with x.
+        let helper = if x.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
+        let y = (helper - x * x.dot(&helper)).normalize();
+        let ri = particles.rot[i].transpose();
+        let rj = particles.rot[j].transpose();
+        self.ends.push([i as u32, j as u32]);
+        self.rest_length.push(l0);
+        self.axis_body.push([ri * x, rj * x]);
+        self.ref_body.push([ri * y, rj * y]);
+        self.strain_threshold.push(strain_threshold);
+        self.bending_threshold.push(bending_threshold_rad);
+        self.intact.push(true);
+        self.failure_time.push(f64::NAN);
+    }
+
+    pub fn intact_count(&self) -> usize {
+        self.intact.iter().filter(|&&b| b).count()
+    }
+}
+
+/// Compressed adjacency from particles to the beam ends they carry, in a fixed order (beam index
+/// ascending), so that the per-particle gather of beam forces is deterministic for any thread
+/// count. Entry `2·b + e` means end `e` (0 = i, 1 = j) of beam `b`.
+#[derive(Clone, Debug, Default)]
+pub struct BeamAdjacency {
+    pub start: Vec<u32>,
+    pub entries: Vec<u32>,
+}
+
+impl BeamAdjacency {
+    pub fn build(n_particles: usize, beams: &Beams) -> Self {
+        let mut count = vec![0u32; n_particles + 1];
+        for e in &beams.ends {
+            count[e[0] as usize + 1] += 1;
+            count[e[1] as usize + 1] += 1;
+        }
+        for p in 0..n_particles {
+            count[p + 1] += count[p];
+        }
+        let start = count.clone();
+        let mut fill = count;
+        let mut entries = vec![0u32; 2 * beams.len()];
+        for (b, e) in beams.ends.iter().enumerate() {
+            for side in 0..2 {
+                let p = e[side] as usize;
+                entries[fill[p] as usize] = (2 * b + side) as u32;
+                fill[p] += 1;
+            }
+        }
+        Self { start, entries }
+    }
+
+    /// The beam-end entries of particle `p`.
+    #[inline]
+    pub fn of(&self, p: usize) -> &[u32] {
+        &self.entries[self.start[p] as usize..self.start[p + 1] as usize]
+    }
+
+    /// The beam joining `p` and `q`, if any.
+    pub fn beam_between(&self, beams: &Beams, p: usize, q: usize) -> Option<usize> {
+        self.of(p).iter().map(|&e| (e / 2) as usize).find(|&b| {
+            let [a, c] = beams.ends[b];
+            (a as usize == q) || (c as usize == q)
+        })
+    }
+}
