@@ -1,9 +1,11 @@
 //! sonofrag: bonded-particle DEM of brittle sphere impact on static and vibrating targets.
 //!
 //! The pipeline reads left to right: `scene` (what to simulate) → `specimen` (which particles and
-//! beams) → `engine` (the physics of `model.md` §1–§6) → `output` (summary and tables).
-//! See `docs/architecture.md`.
+//! beams) → `engine` (the physics of `model.md` §1–§6) → `analysis` (fragments, damage, energy)
+//! → `output` (summary and tables). See `docs/architecture.md`.
 
+pub mod analysis;
 pub mod engine;
 pub mod output;
 pub mod scene;
+pub mod specimen;

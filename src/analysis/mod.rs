@@ -1,0 +1,1 @@
+//! Analysis stages (fragment clustering, mass distributions, damage, energy).

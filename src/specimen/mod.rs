@@ -1,0 +1,1 @@
+//! Specimen construction (model.md §7), quality report and specimen files.
