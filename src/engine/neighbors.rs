@@ -127,7 +127,10 @@ impl NeighborList {
         pos.par_iter()
             .zip(self.ref_pos.par_iter())
             .with_min_len(4096)
-            .any(|(p, q)| !((p - q).norm_squared() <= lim2))
+            .any(|(p, q)| {
+                let d2 = (p - q).norm_squared();
+                d2 > lim2 || d2.is_nan()
+            })
     }
 
     /// Rebuilds the pair list and CSR from positions `pos` \[m] and radii `radius` \[m].
@@ -653,5 +656,21 @@ mod tests {
         nl.rebuild(&pos, &radius);
         assert_matches_brute(&nl, &pos, &radius);
         assert_eq!(nl.adj_start.len(), pos.len() + 1);
+    }
+
+    /// Timing at the target size; `cargo test --profile quick neighbors -- --ignored --nocapture`.
+    #[test]
+    #[ignore]
+    fn rebuild_200k_timing() {
+        let (pos, radius) = packing(200_000, 29.2e-3, 3);
+        let mut nl = NeighborList::new(pos.len(), 0.05e-3);
+        for _ in 0..4 {
+            let t = std::time::Instant::now();
+            nl.rebuild(&pos, &radius);
+            eprintln!("rebuild: {:?}, {} pairs", t.elapsed(), nl.pairs.len());
+        }
+        let t = std::time::Instant::now();
+        assert!(!nl.needs_rebuild(&pos));
+        eprintln!("needs_rebuild: {:?}", t.elapsed());
     }
 }
