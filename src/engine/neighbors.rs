@@ -294,7 +294,7 @@ impl NeighborList {
         }
     }
 
-    /// Lengths and capacities of the private buffers, for memory tests.
+    /// Total capacity, in elements, of the private buffers, for memory tests.
     #[cfg(test)]
     fn scratch_elements(&self) -> usize {
         self.ref_pos.capacity()
