@@ -1,1 +1,651 @@
-//! (in progress)
+//! One simulation: the state, the declared physics, and the step
+//! predict → neighbours → forces (plate, contacts, beams, failures) → correct.
+//!
+//! Only declared physics runs: an absent plate, contact model or beam set is `None` and its pass
+//! is skipped as a whole, never tested per particle.
+
+use std::time::{Duration, Instant};
+
+use rayon::prelude::*;
+
+use super::beam::{self, BeamLoad, BeamSection, CompressionRule};
+use super::contact::{self, ContactLaw, PairLoad, PlateLoad};
+use super::energy::{Energies, EnergyLedger, Powers};
+use super::integrate::{GearC0, Integrator, Scheme};
+use super::math::{Vec3, rotation_matrix};
+use super::neighbors::NeighborList;
+use super::reduce::block_sum;
+use super::state::{BeamAdjacency, Beams, FailureMode, Particles};
+use super::target::PlateMotion;
+
+/// Beam physics of a scene.
+#[derive(Clone, Copy, Debug)]
+pub struct BeamPhysics {
+    pub section: BeamSection,
+    /// `None` when the scene declares the beams unbreakable.
+    pub failure: Option<CompressionRule>,
+}
+
+/// Sphere–sphere contact physics of a scene.
+#[derive(Clone, Copy, Debug)]
+pub struct PairContactPhysics {
+    pub law: ContactLaw,
+    /// Verlet skin of the neighbour list \[m].
+    pub skin_m: f64,
+    /// Whether two spheres joined by an intact beam also touch (model.md §11.7).
+    pub between_bonded: bool,
+}
+
+/// The target plate of a scene.
+#[derive(Clone, Copy, Debug)]
+pub struct PlatePhysics {
+    pub motion: PlateMotion,
+    pub law: ContactLaw,
+}
+
+/// Everything the step needs to know about the scene's physics.
+#[derive(Clone, Copy, Debug)]
+pub struct Physics {
+    pub time_step_s: f64,
+    pub scheme: Scheme,
+    pub gear_c0: GearC0,
+    pub beams: Option<BeamPhysics>,
+    pub pair_contact: Option<PairContactPhysics>,
+    pub plate: Option<PlatePhysics>,
+    /// Viscous drag −c·m·v and −c·I·ω on every particle \[1/s]; for relaxation, not in the paper.
+    pub background_damping_per_s: Option<f64>,
+}
+
+/// A beam that failed, with what the criterion saw (model.md §3).
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
+pub struct BeamFailure {
+    pub step: u64,
+    pub time_s: f64,
+    pub beam: u32,
+    pub ends: [u32; 2],
+    pub midpoint_m: [f64; 3],
+    pub strain: f64,
+    pub theta_i_rad: f64,
+    pub theta_j_rad: f64,
+    pub strain_term: f64,
+    pub bending_term: f64,
+    pub mode: FailureMode,
+    /// Strain energy released \[J].
+    pub energy_j: f64,
+}
+
+/// Plate contact statistics over the run.
+#[derive(Clone, Copy, Debug, Default, serde::Serialize)]
+pub struct PlateRecord {
+    /// Total force of the plate on the sample at the last evaluation \[N].
+    pub force_n: f64,
+    pub touching_particles: u64,
+    pub first_contact_s: Option<f64>,
+    pub last_contact_s: Option<f64>,
+    pub peak_force_n: f64,
+    pub max_overlap_m: f64,
+}
+
+/// Wall time spent in each phase of the step.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PhaseTimes {
+    pub predictor: Duration,
+    pub neighbour_search: Duration,
+    pub contacts: Duration,
+    pub beams: Duration,
+    pub failure: Duration,
+    pub corrector: Duration,
+}
+
+/// A non-finite value in the state, found at the end of a step.
+#[derive(Clone, Debug)]
+pub struct NonFinite {
+    pub step: u64,
+    pub time_s: f64,
+    pub particle: usize,
+    pub position_m: [f64; 3],
+    pub velocity_m_per_s: [f64; 3],
+    pub angular_velocity_rad_per_s: [f64; 3],
+    pub force_n: [f64; 3],
+}
+
+impl std::fmt::Display for NonFinite {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "non-finite state at step {} (t = {:.6e} s), particle {}: position {:?} m, velocity {:?} m/s, \
+             angular velocity {:?} rad/s, force {:?} N; the time step is probably too large or the scene \
+             starts with overlapping particles",
+            self.step,
+            self.time_s,
+            self.particle,
+            self.position_m,
+            self.velocity_m_per_s,
+            self.angular_velocity_rad_per_s,
+            self.force_n
+        )
+    }
+}
+
+impl std::error::Error for NonFinite {}
+
+const NO_BEAM: u32 = u32::MAX;
+const BEAM_OK: u8 = 0;
+const BEAM_BREAKING: u8 = 1;
+const BEAM_BROKEN: u8 = 2;
+
+/// A running simulation.
+pub struct Simulation {
+    pub physics: Physics,
+    pub particles: Particles,
+    pub beams: Beams,
+    pub time_s: f64,
+    pub step: u64,
+    /// Beams that failed during the last step, in beam order.
+    pub failures: Vec<BeamFailure>,
+    pub plate: PlateRecord,
+    pub ledger: EnergyLedger,
+    pub times: PhaseTimes,
+    integrator: Integrator,
+    beam_adjacency: BeamAdjacency,
+    beam_load: Vec<BeamLoad>,
+    beam_status: Vec<u8>,
+    neighbors: Option<NeighborList>,
+    /// For each candidate pair, the beam joining it, or NO_BEAM.
+    pair_beam: Vec<u32>,
+    pair_load: Vec<PairLoad>,
+    plate_load: Vec<PlateLoad>,
+    powers: Powers,
+    scratch: Vec<[f64; 4]>,
+}
+
+impl Simulation {
+    /// Sets up the run from an initial state; evaluates the initial forces.
+    pub fn new(physics: Physics, particles: Particles, beams: Beams) -> Self {
+        let n = particles.len();
+        let beam_adjacency = BeamAdjacency::build(n, &beams);
+        let beam_status = beams
+            .intact
+            .iter()
+            .map(|&ok| if ok { BEAM_OK } else { BEAM_BROKEN })
+            .collect();
+        let neighbors = physics.pair_contact.map(|c| NeighborList::new(n, c.skin_m));
+        let mut sim = Self {
+            physics,
+            beam_load: vec![BeamLoad::default(); beams.len()],
+            beam_status,
+            particles,
+            beams,
+            time_s: 0.0,
+            step: 0,
+            failures: Vec::new(),
+            plate: PlateRecord::default(),
+            ledger: EnergyLedger::default(),
+            times: PhaseTimes::default(),
+            // Replaced below once the initial forces are known.
+            integrator: Integrator::Verlet(super::integrate::Verlet::new(&Particles::default())),
+            beam_adjacency,
+            neighbors,
+            pair_beam: Vec::new(),
+            pair_load: Vec::new(),
+            plate_load: vec![PlateLoad::default(); n],
+            powers: Powers::default(),
+            scratch: Vec::new(),
+        };
+        sim.particles.update_rotations();
+        sim.evaluate_forces();
+        let dt = physics.time_step_s;
+        sim.integrator = Integrator::new(physics.scheme, physics.gear_c0, &sim.particles, dt);
+        let q = sim.integrator.quadrature();
+        sim.ledger.start(q, &sim.powers, dt);
+        sim
+    }
+
+    /// Advances one time step.
+    pub fn step(&mut self) -> Result<(), NonFinite> {
+        let dt = self.physics.time_step_s;
+        let q = self.integrator.quadrature();
+        self.failures.clear();
+        let t0 = Instant::now();
+        self.integrator.predict(&mut self.particles, dt);
+        self.ledger.predict(q);
+        self.times.predictor += t0.elapsed();
+        self.step += 1;
+        self.time_s = self.step as f64 * dt;
+        self.evaluate_forces();
+        let t1 = Instant::now();
+        self.integrator.correct(&mut self.particles, dt);
+        self.ledger.correct(q, &self.powers, dt);
+        self.times.corrector += t1.elapsed();
+        self.check_finite()
+    }
+
+    /// Forces, torques and powers at the current (predicted) state and time; detects failures.
+    fn evaluate_forces(&mut self) {
+        let t = self.time_s;
+        if let Some(bp) = self.physics.beams {
+            let t0 = Instant::now();
+            self.beam_pass(&bp);
+            self.times.beams += t0.elapsed();
+            if bp.failure.is_some() {
+                let t1 = Instant::now();
+                self.commit_failures(&bp.section);
+                self.times.failure += t1.elapsed();
+            }
+        }
+        if let Some(pc) = self.physics.pair_contact {
+            let t0 = Instant::now();
+            self.update_neighbors();
+            self.times.neighbour_search += t0.elapsed();
+            let t1 = Instant::now();
+            self.pair_pass(&pc);
+            self.times.contacts += t1.elapsed();
+        }
+        let t2 = Instant::now();
+        if let Some(plate) = self.physics.plate {
+            let (z_w, v_w) = (plate.motion.height(t), plate.motion.velocity(t));
+            let p = &self.particles;
+            (&mut self.plate_load, (&p.pos, &p.vel, &p.radius, &p.mass))
+                .into_par_iter()
+                .for_each(|(out, (x, v, r, m))| {
+                    *out = contact::plate_load(&plate.law, x.z, v.z, *r, *m, z_w, v_w);
+                });
+        }
+        self.gather();
+        self.sum_powers();
+        self.times.contacts += t2.elapsed();
+    }
+
+    fn beam_pass(&mut self, bp: &BeamPhysics) {
+        let p = &self.particles;
+        let b = &self.beams;
+        let section = bp.section;
+        let failure = bp.failure;
+        (
+            &mut self.beam_load,
+            &mut self.beam_status,
+            (&b.ends, &b.rest_length, &b.axis_body, &b.ref_body),
+            (&b.strain_threshold, &b.bending_threshold),
+        )
+            .into_par_iter()
+            .for_each(|(out, status, (ends, l0, n, u), (eps_th, theta_th))| {
+                if *status != BEAM_OK {
+                    *out = BeamLoad::default();
+                    return;
+                }
+                let (i, j) = (ends[0] as usize, ends[1] as usize);
+                let def = beam::deformation(&p.pos[i], &p.pos[j], &p.rot[i], &p.rot[j], n, u, *l0);
+                if let Some(rule) = failure {
+                    if beam::failure_terms(&def, *eps_th, *theta_th, rule).fails() {
+                        *status = BEAM_BREAKING;
+                        *out = BeamLoad::default();
+                        return;
+                    }
+                }
+                *out = beam::load(&section, &def, *l0);
+            });
+    }
+
+    /// Turns this evaluation's breaking beams into failures, in beam order.
+    fn commit_failures(&mut self, section: &BeamSection) {
+        let [breaking, ..] = block_sum(&self.beam_status, &mut self.scratch, |_, &s| {
+            [(s == BEAM_BREAKING) as u8 as f64, 0.0, 0.0, 0.0]
+        });
+        if breaking == 0.0 {
+            return;
+        }
+        let compression = self
+            .physics
+            .beams
+            .and_then(|b| b.failure)
+            .unwrap_or(CompressionRule::Symmetric);
+        let p = &self.particles;
+        for b in 0..self.beams.len() {
+            if self.beam_status[b] != BEAM_BREAKING {
+                continue;
+            }
+            let [i, j] = self.beams.ends[b];
+            let (iu, ju) = (i as usize, j as usize);
+            let l0 = self.beams.rest_length[b];
+            let def = beam::deformation(
+                &p.pos[iu],
+                &p.pos[ju],
+                &p.rot[iu],
+                &p.rot[ju],
+                &self.beams.axis_body[b],
+                &self.beams.ref_body[b],
+                l0,
+            );
+            let terms = beam::failure_terms(
+                &def,
+                self.beams.strain_threshold[b],
+                self.beams.bending_threshold[b],
+                compression,
+            );
+            let energy = beam::strain_energy(section, &def, l0);
+            let mid = 0.5 * (p.pos[iu] + p.pos[ju]);
+            self.failures.push(BeamFailure {
+                step: self.step,
+                time_s: self.time_s,
+                beam: b as u32,
+                ends: [i, j],
+                midpoint_m: [mid.x, mid.y, mid.z],
+                strain: def.strain,
+                theta_i_rad: def.phi[0].norm(),
+                theta_j_rad: def.phi[1].norm(),
+                strain_term: terms.strain_term,
+                bending_term: terms.bending_term,
+                mode: if terms.strain_term >= terms.bending_term {
+                    FailureMode::Strain
+                } else {
+                    FailureMode::Bending
+                },
+                energy_j: energy,
+            });
+            self.ledger.breakage_j += energy;
+            self.beams.intact[b] = false;
+            self.beams.failure_time[b] = self.time_s;
+            self.beam_status[b] = BEAM_BROKEN;
+        }
+    }
+
+    fn update_neighbors(&mut self) {
+        let nl = self.neighbors.as_mut().expect("pair contact declared");
+        if nl.update(&self.particles.pos, &self.particles.radius) {
+            let adj = &self.beam_adjacency;
+            let beams = &self.beams;
+            self.pair_beam.clear();
+            self.pair_beam.extend(nl.pairs.iter().map(|&[i, j]| {
+                adj.beam_between(beams, i as usize, j as usize)
+                    .map_or(NO_BEAM, |b| b as u32)
+            }));
+            self.pair_load.resize(nl.pairs.len(), PairLoad::default());
+        }
+    }
+
+    fn pair_pass(&mut self, pc: &PairContactPhysics) {
+        let nl = self.neighbors.as_ref().expect("pair contact declared");
+        let p = &self.particles;
+        let intact = &self.beams.intact;
+        let between_bonded = pc.between_bonded;
+        (&mut self.pair_load, &nl.pairs, &self.pair_beam)
+            .into_par_iter()
+            .for_each(|(out, &[i, j], &beam)| {
+                if !between_bonded && beam != NO_BEAM && intact[beam as usize] {
+                    *out = PairLoad::default();
+                    return;
+                }
+                let (i, j) = (i as usize, j as usize);
+                *out = contact::pair_load(
+                    &pc.law,
+                    [&p.pos[i], &p.pos[j]],
+                    [&p.vel[i], &p.vel[j]],
+                    [&p.angvel[i], &p.angvel[j]],
+                    [p.radius[i], p.radius[j]],
+                    [p.mass[i], p.mass[j]],
+                )
+                .unwrap_or_default();
+            });
+    }
+
+    /// Sums every interaction into each particle's force and torque, in a fixed order.
+    fn gather(&mut self) {
+        let has_beams = self.physics.beams.is_some();
+        let has_plate = self.physics.plate.is_some();
+        let background = self.physics.background_damping_per_s;
+        let beam_adj = &self.beam_adjacency;
+        let beam_load = &self.beam_load;
+        let pair = self.neighbors.as_ref().map(|nl| (nl, &self.pair_load));
+        let plate_load = &self.plate_load;
+        let p = &mut self.particles;
+        (
+            &mut p.force,
+            &mut p.torque,
+            (&p.vel, &p.angvel, &p.mass, &p.inertia),
+        )
+            .into_par_iter()
+            .enumerate()
+            .for_each(|(k, (f, t, (v, w, m, inertia)))| {
+                let mut force = Vec3::zeros();
+                let mut torque = Vec3::zeros();
+                if has_beams {
+                    for &e in beam_adj.of(k) {
+                        let load = &beam_load[(e / 2) as usize];
+                        let side = (e % 2) as usize;
+                        force += if side == 0 {
+                            -load.force_j
+                        } else {
+                            load.force_j
+                        };
+                        torque += load.torque[side];
+                    }
+                }
+                if let Some((nl, loads)) = pair {
+                    for &e in &nl.adj[nl.adj_start[k] as usize..nl.adj_start[k + 1] as usize] {
+                        let load = &loads[(e / 2) as usize];
+                        let side = (e % 2) as usize;
+                        force += if side == 0 {
+                            -load.force_j
+                        } else {
+                            load.force_j
+                        };
+                        torque += load.torque[side];
+                    }
+                }
+                if has_plate {
+                    force.z += plate_load[k].force_z_n;
+                }
+                if let Some(c) = background {
+                    force -= v * (c * m);
+                    torque -= w * (c * inertia);
+                }
+                *f = force;
+                *t = torque;
+            });
+    }
+
+    /// Powers of this evaluation, and the plate record.
+    fn sum_powers(&mut self) {
+        let mut powers = Powers::default();
+        if self.neighbors.is_some() {
+            let [d, f, ..] = block_sum(&self.pair_load, &mut self.scratch, |_, l| {
+                [l.damping_power_w, l.friction_power_w, 0.0, 0.0]
+            });
+            powers.contact_damping_w = d;
+            powers.friction_w = f;
+        }
+        if self.physics.plate.is_some() {
+            let [work, damping, force, touching] =
+                block_sum(&self.plate_load, &mut self.scratch, |_, l| {
+                    [
+                        l.plate_power_w,
+                        l.damping_power_w,
+                        l.force_z_n,
+                        (l.overlap_m > 0.0) as u8 as f64,
+                    ]
+                });
+            powers.plate_w = work;
+            powers.plate_damping_w = damping;
+            let max_overlap = self
+                .plate_load
+                .par_iter()
+                .map(|l| l.overlap_m)
+                .reduce(|| 0.0, f64::max);
+            let rec = &mut self.plate;
+            rec.force_n = force;
+            rec.touching_particles = touching as u64;
+            if touching > 0.0 {
+                rec.first_contact_s.get_or_insert(self.time_s);
+                rec.last_contact_s = Some(self.time_s);
+            }
+            rec.peak_force_n = rec.peak_force_n.max(force);
+            rec.max_overlap_m = rec.max_overlap_m.max(max_overlap);
+        }
+        if let Some(c) = self.physics.background_damping_per_s {
+            let p = &self.particles;
+            let [b, ..] = block_sum(&p.vel, &mut self.scratch, |i, v| {
+                [
+                    c * (p.mass[i] * v.norm_squared() + p.inertia[i] * p.angvel[i].norm_squared()),
+                    0.0,
+                    0.0,
+                    0.0,
+                ]
+            });
+            powers.background_damping_w = b;
+        }
+        self.powers = powers;
+    }
+
+    fn check_finite(&mut self) -> Result<(), NonFinite> {
+        let p = &self.particles;
+        let bad = |i: usize| {
+            !(p.pos[i].iter().all(|x| x.is_finite())
+                && p.vel[i].iter().all(|x| x.is_finite())
+                && p.angvel[i].iter().all(|x| x.is_finite()))
+        };
+        let first_bad = (0..p.len()).into_par_iter().find_first(|&i| bad(i));
+        match first_bad {
+            None => Ok(()),
+            Some(i) => Err(NonFinite {
+                step: self.step,
+                time_s: self.time_s,
+                particle: i,
+                position_m: p.pos[i].into(),
+                velocity_m_per_s: p.vel[i].into(),
+                angular_velocity_rad_per_s: p.angvel[i].into(),
+                force_n: p.force[i].into(),
+            }),
+        }
+    }
+
+    /// Every energy component at the current (corrected) state.
+    pub fn energies(&mut self) -> Energies {
+        let p = &self.particles;
+        let [kt, kr, ..] = block_sum(&p.mass, &mut self.scratch, |i, m| {
+            [
+                0.5 * m * p.vel[i].norm_squared(),
+                0.5 * p.inertia[i] * p.angvel[i].norm_squared(),
+                0.0,
+                0.0,
+            ]
+        });
+        let mut e = Energies {
+            time_s: self.time_s,
+            kinetic_translational_j: kt,
+            kinetic_rotational_j: kr,
+            ..Default::default()
+        };
+        if let Some(bp) = self.physics.beams {
+            let b = &self.beams;
+            let [u, ..] = block_sum(&b.ends, &mut self.scratch, |k, &[i, j]| {
+                if !b.intact[k] {
+                    return [0.0; 4];
+                }
+                let (i, j) = (i as usize, j as usize);
+                let def = beam::deformation(
+                    &p.pos[i],
+                    &p.pos[j],
+                    &rotation_matrix(&p.quat[i]),
+                    &rotation_matrix(&p.quat[j]),
+                    &b.axis_body[k],
+                    &b.ref_body[k],
+                    b.rest_length[k],
+                );
+                [
+                    beam::strain_energy(&bp.section, &def, b.rest_length[k]),
+                    0.0,
+                    0.0,
+                    0.0,
+                ]
+            });
+            e.beam_elastic_j = u;
+        }
+        if let (Some(pc), Some(nl)) = (self.physics.pair_contact, self.neighbors.as_ref()) {
+            let intact = &self.beams.intact;
+            let pair_beam = &self.pair_beam;
+            let [u, ..] = block_sum(&nl.pairs, &mut self.scratch, |k, &[i, j]| {
+                let beam = pair_beam[k];
+                if !pc.between_bonded && beam != NO_BEAM && intact[beam as usize] {
+                    return [0.0; 4];
+                }
+                let (i, j) = (i as usize, j as usize);
+                let reach = p.radius[i] + p.radius[j];
+                let overlap = reach - (p.pos[j] - p.pos[i]).norm();
+                if overlap <= 0.0 {
+                    return [0.0; 4];
+                }
+                let k_h = contact::hertz_prefactor(
+                    pc.law.effective_modulus_pa,
+                    p.radius[i] * p.radius[j] / reach,
+                );
+                [contact::hertz_energy(k_h, overlap), 0.0, 0.0, 0.0]
+            });
+            e.contact_elastic_j = u;
+        }
+        if let Some(plate) = self.physics.plate {
+            let z_w = plate.motion.height(self.time_s);
+            let [u, ..] = block_sum(&p.pos, &mut self.scratch, |i, x| {
+                let overlap = p.radius[i] - (x.z - z_w);
+                if overlap <= 0.0 {
+                    return [0.0; 4];
+                }
+                [
+                    contact::hertz_energy(
+                        contact::hertz_prefactor(plate.law.effective_modulus_pa, p.radius[i]),
+                        overlap,
+                    ),
+                    0.0,
+                    0.0,
+                    0.0,
+                ]
+            });
+            e.plate_contact_elastic_j = u;
+        }
+        let l = &self.ledger;
+        e.plate_work_j = l.plate_work.value_j();
+        e.contact_damping_dissipated_j = l.contact_damping.value_j();
+        e.plate_damping_dissipated_j = l.plate_damping.value_j();
+        e.friction_dissipated_j = l.friction.value_j();
+        e.background_damping_dissipated_j = l.background_damping.value_j();
+        e.breakage_dissipated_j = l.breakage_j;
+        e
+    }
+
+    /// Number of sphere–sphere pairs that overlap now (excluding bonded pairs unless they touch by
+    /// declaration).
+    pub fn touching_pairs(&self) -> usize {
+        let (Some(pc), Some(nl)) = (self.physics.pair_contact, self.neighbors.as_ref()) else {
+            return 0;
+        };
+        let p = &self.particles;
+        nl.pairs
+            .iter()
+            .zip(&self.pair_beam)
+            .filter(|&(&[i, j], &beam)| {
+                if !pc.between_bonded && beam != NO_BEAM && self.beams.intact[beam as usize] {
+                    return false;
+                }
+                let (i, j) = (i as usize, j as usize);
+                (p.pos[j] - p.pos[i]).norm() < p.radius[i] + p.radius[j]
+            })
+            .count()
+    }
+
+    /// Total linear momentum \[kg·m/s] and angular momentum about the origin \[kg·m²/s].
+    pub fn momenta(&self) -> (Vec3, Vec3) {
+        let p = &self.particles;
+        let mut lin = Vec3::zeros();
+        let mut ang = Vec3::zeros();
+        for i in 0..p.len() {
+            let mv = p.vel[i] * p.mass[i];
+            lin += mv;
+            ang += p.pos[i].cross(&mv) + p.angvel[i] * p.inertia[i];
+        }
+        (lin, ang)
+    }
+
+    /// Number of neighbour-list builds so far.
+    pub fn neighbor_builds(&self) -> u64 {
+        self.neighbors.as_ref().map_or(0, |nl| nl.builds)
+    }
+}

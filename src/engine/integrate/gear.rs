@@ -1,0 +1,161 @@
+//! Gear 6-value predictor–corrector (model.md §6.1) for translation, and for rotation as a
+//! second-order ODE in the quaternion (§6.2 option A): q̈ = −¼|ω|² q + ½ (0, ω̇) ⊗ q in the lab
+//! frame, which for isotropic spheres (ω̇ = T/I, no gyroscopic term) equals the body-frame form.
+
+use rayon::prelude::*;
+
+use crate::engine::math::{Quat, Vec3, lab_angular_velocity, pure, quat_derivative};
+use crate::engine::state::Particles;
+
+/// The corrector's c0 (model.md §6.1, §11.10).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum GearC0 {
+    /// 3/16, for forces that depend on velocity (damping, friction): the default.
+    #[serde(rename = "3/16")]
+    ThreeSixteenths,
+    /// 3/20, for forces that depend on position only.
+    #[serde(rename = "3/20")]
+    ThreeTwentieths,
+}
+
+impl GearC0 {
+    pub fn value(&self) -> f64 {
+        match self {
+            GearC0::ThreeSixteenths => 3.0 / 16.0,
+            GearC0::ThreeTwentieths => 3.0 / 20.0,
+        }
+    }
+}
+
+/// Scaled derivatives r_k = Δt^k/k!·d^k r/dt^k beyond what `Particles` holds: position is r0,
+/// velocity·Δt is r1, the quaternion is q0.
+#[derive(Clone, Debug)]
+pub struct Gear6 {
+    coeff: [f64; 6],
+    /// r2..r5 of the position, per particle.
+    translation: Vec<[Vec3; 4]>,
+    /// q1..q5 of the quaternion, per particle.
+    rotation: Vec<[Quat; 5]>,
+}
+
+/// Pascal-triangle predictor on six scaled values.
+#[inline]
+fn taylor<T: Copy + std::ops::AddAssign>(r: &mut [T; 6]) {
+    for k in 0..5 {
+        for j in (k..5).rev() {
+            let next = r[j + 1];
+            r[j] += next;
+        }
+    }
+}
+
+/// q̈ from the state and the torque (lab frame).
+#[inline]
+fn quat_second_derivative(q: &Quat, q_dot: &Quat, angacc_lab: &Vec3) -> Quat {
+    let w = lab_angular_velocity(q, q_dot);
+    let qn = q.normalize();
+    qn * (-0.25 * w.norm_squared()) + (pure(angacc_lab) * qn) * 0.5
+}
+
+impl Gear6 {
+    /// Starts from the state in `p`, with `p.force` and `p.torque` evaluated on it.
+    pub fn new(p: &Particles, dt: f64, c0: GearC0) -> Self {
+        let h2 = 0.5 * dt * dt;
+        let translation = (0..p.len())
+            .map(|i| {
+                [
+                    p.force[i] * (h2 / p.mass[i]),
+                    Vec3::zeros(),
+                    Vec3::zeros(),
+                    Vec3::zeros(),
+                ]
+            })
+            .collect();
+        let rotation = (0..p.len())
+            .map(|i| {
+                let q = p.quat[i];
+                let q_dot = quat_derivative(&q, &p.angvel[i]);
+                let q_ddot = quat_second_derivative(&q, &q_dot, &(p.torque[i] / p.inertia[i]));
+                let z = Quat::new(0.0, 0.0, 0.0, 0.0);
+                [q_dot * dt, q_ddot * h2, z, z, z]
+            })
+            .collect();
+        Self {
+            coeff: [
+                c0.value(),
+                251.0 / 360.0,
+                1.0,
+                11.0 / 18.0,
+                1.0 / 6.0,
+                1.0 / 60.0,
+            ],
+            translation,
+            rotation,
+        }
+    }
+
+    pub fn predict(&mut self, p: &mut Particles, dt: f64) {
+        let inv_dt = 1.0 / dt;
+        (&mut p.pos, &mut p.vel, &mut self.translation)
+            .into_par_iter()
+            .for_each(|(x, v, hist)| {
+                let mut r = [*x, *v * dt, hist[0], hist[1], hist[2], hist[3]];
+                taylor(&mut r);
+                *x = r[0];
+                *v = r[1] * inv_dt;
+                hist.copy_from_slice(&r[2..]);
+            });
+        (&mut p.quat, &mut p.angvel, &mut p.rot, &mut self.rotation)
+            .into_par_iter()
+            .for_each(|(q, w, rot, hist)| {
+                let mut r = [*q, hist[0], hist[1], hist[2], hist[3], hist[4]];
+                taylor(&mut r);
+                *q = r[0];
+                hist.copy_from_slice(&r[1..]);
+                *w = lab_angular_velocity(q, &(hist[0] * inv_dt));
+                *rot = crate::engine::math::rotation_matrix(q);
+            });
+    }
+
+    pub fn correct(&mut self, p: &mut Particles, dt: f64) {
+        let c = self.coeff;
+        let h2 = 0.5 * dt * dt;
+        let inv_dt = 1.0 / dt;
+        (
+            &mut p.pos,
+            &mut p.vel,
+            &mut self.translation,
+            (&p.force, &p.mass),
+        )
+            .into_par_iter()
+            .for_each(|(x, v, hist, (f, m))| {
+                let delta = f * (h2 / m) - hist[0];
+                *x += delta * c[0];
+                *v += delta * (c[1] * inv_dt);
+                for k in 0..4 {
+                    hist[k] += delta * c[k + 2];
+                }
+            });
+        (
+            &mut p.quat,
+            &mut p.angvel,
+            &mut self.rotation,
+            (&p.torque, &p.inertia),
+        )
+            .into_par_iter()
+            .for_each(|(q, w, hist, (t, inertia))| {
+                let q_dot = hist[0] * inv_dt;
+                let q_ddot = quat_second_derivative(q, &q_dot, &(t / *inertia));
+                let delta = q_ddot * h2 - hist[1];
+                *q += delta * c[0];
+                for k in 0..5 {
+                    hist[k] += delta * c[k + 1];
+                }
+                // Keep q on the unit sphere and q̇ tangent to it (q·q̇ = 0 for unit q).
+                *q = q.normalize();
+                let radial = q.coords.dot(&hist[0].coords);
+                hist[0] -= *q * radial;
+                *w = lab_angular_velocity(q, &(hist[0] * inv_dt));
+            });
+    }
+}
