@@ -7,5 +7,6 @@
 pub mod analysis;
 pub mod engine;
 pub mod output;
+pub mod run;
 pub mod scene;
 pub mod specimen;

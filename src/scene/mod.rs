@@ -1,1 +1,373 @@
-//! Scene files.
+//! Scene files: what one run simulates, in TOML (serde).
+//!
+//! Every field carries its SI unit in its name, and every default is the paper's value
+//! (model.md §5) or, where the papers leave the choice open (§11), the reading documented in
+//! `docs/decisions.md`. Unknown keys are rejected. `validate` reports every problem at once,
+//! each naming the field, the value and the allowed range.
+
+mod build;
+mod validate;
+
+pub use build::{BuiltScene, build};
+pub use validate::{SceneError, SceneErrors, validate};
+
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+use crate::engine::beam::CompressionRule;
+use crate::engine::integrate::{GearC0, Scheme};
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Scene {
+    /// A name for the run, used in outputs.
+    #[serde(default = "default_name")]
+    pub name: String,
+    /// Seed of every random draw of the run (beam thresholds).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    pub particles: ParticleSource,
+    #[serde(default)]
+    pub beams: BeamSource,
+    #[serde(default)]
+    pub material: Material,
+    #[serde(default)]
+    pub failure: Failure,
+    #[serde(default)]
+    pub contact: Contact,
+    #[serde(default)]
+    pub target: Target,
+    #[serde(default)]
+    pub interactions: Interactions,
+    #[serde(default)]
+    pub integrator: Integrator,
+    #[serde(default)]
+    pub end: End,
+    #[serde(default)]
+    pub output: Output,
+}
+
+fn default_name() -> String {
+    "impact".into()
+}
+fn default_seed() -> u64 {
+    1
+}
+
+/// Where the particles come from: exactly one of `lattice_ball` or `sphere`.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ParticleSource {
+    /// A ball cut from a simple cubic lattice, bonded to its 6 nearest neighbours: a stand-in
+    /// specimen for benchmarks and tests (not the paper's random packing).
+    pub lattice_ball: Option<LatticeBall>,
+    /// An explicit list of spheres.
+    #[serde(default)]
+    pub sphere: Vec<Sphere>,
+    /// For a bulk source: the speed of the whole sample towards the plate (along −z) \[m/s].
+    #[serde(default = "default_impact_velocity")]
+    pub impact_velocity_m_per_s: f64,
+    /// For a bulk source: gap between the lowest sphere surface and the plate at t = 0 \[m].
+    #[serde(default = "default_gap")]
+    pub gap_m: f64,
+}
+
+fn default_impact_velocity() -> f64 {
+    145.0
+}
+fn default_gap() -> f64 {
+    1e-6
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct LatticeBall {
+    /// Diameter of the ball \[m] (16 mm in the paper).
+    #[serde(default = "default_ball_diameter")]
+    pub diameter_m: f64,
+    /// Lattice spacing, which is also the beam length \[m].
+    #[serde(default = "default_spacing")]
+    pub spacing_m: f64,
+}
+
+fn default_ball_diameter() -> f64 {
+    16e-3
+}
+fn default_spacing() -> f64 {
+    0.5e-3
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Sphere {
+    pub radius_m: f64,
+    pub position_m: [f64; 3],
+    #[serde(default)]
+    pub velocity_m_per_s: [f64; 3],
+    #[serde(default)]
+    pub angular_velocity_rad_per_s: [f64; 3],
+}
+
+/// Which beams join the particles.
+#[derive(Clone, Debug, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BeamSource {
+    /// Explicit beams; a lattice ball brings its own nearest-neighbour beams in addition.
+    #[serde(default)]
+    pub beam: Vec<BeamSpec>,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BeamSpec {
+    pub i: u32,
+    pub j: u32,
+    /// ε_th; drawn from the Weibull law of `[failure]` when absent.
+    pub strain_threshold: Option<f64>,
+    /// θ_th \[rad]; drawn from the Weibull law of `[failure]` when absent.
+    pub bending_threshold_rad: Option<f64>,
+}
+
+/// How the Hertz prefactor of sphere–sphere contacts is read (model.md §4.1, §11.2).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HertzPrefactor {
+    /// E_eff = E_p/(1−ν_p²), [C08] Eq. 1 as printed (default).
+    AsPrinted,
+    /// E_eff = E_p/(2(1−ν_p²)), Landau–Lifshitz for two equal spheres.
+    Standard,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Material {
+    pub particle_density_kg_per_m3: f64,
+    pub particle_youngs_modulus_pa: f64,
+    pub particle_poisson_ratio: f64,
+    pub hertz_prefactor: HertzPrefactor,
+    pub beam_youngs_modulus_pa: f64,
+    pub beam_shear_modulus_pa: f64,
+    pub beam_diameter_m: f64,
+    /// 6: energy-consistent Euler–Bernoulli shear (default); 3: [C08] Eq. 3 as printed.
+    pub beam_shear_prefactor: f64,
+}
+
+impl Default for Material {
+    fn default() -> Self {
+        Self {
+            particle_density_kg_per_m3: 3000.0,
+            particle_youngs_modulus_pa: 3e9,
+            particle_poisson_ratio: 0.2,
+            hertz_prefactor: HertzPrefactor::AsPrinted,
+            beam_youngs_modulus_pa: 6e9,
+            beam_shear_modulus_pa: 6e9,
+            beam_diameter_m: 0.5e-3,
+            beam_shear_prefactor: 6.0,
+        }
+    }
+}
+
+/// The failure rule and its Weibull thresholds (model.md §3).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Failure {
+    /// Weibull scale ε0 of the strain threshold.
+    pub strain_scale: f64,
+    /// Weibull scale θ0 of the bending threshold \[rad] (3°).
+    pub bending_scale_rad: f64,
+    /// Weibull shape k, shared by both thresholds.
+    pub weibull_shape: f64,
+    pub compression: CompressionRule,
+}
+
+impl Default for Failure {
+    fn default() -> Self {
+        Self {
+            strain_scale: 0.02,
+            bending_scale_rad: 3f64.to_radians(),
+            weibull_shape: 3.0,
+            compression: CompressionRule::Symmetric,
+        }
+    }
+}
+
+/// Normal damping of contacts: the paper's rate γ_n, or a damping ratio.
+#[derive(Clone, Copy, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(tag = "model", rename_all = "snake_case", deny_unknown_fields)]
+pub enum DampingSpec {
+    /// F = −γ_n·m_eff·v_n, [C08] Table I: γ_n = 0.25 s⁻¹.
+    Rate { gamma_n_per_s: f64 },
+    /// F = −2ζ√(m_eff k_n) v_n with the dimensionless ratio ζ.
+    Ratio { ratio: f64 },
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Contact {
+    pub damping: DampingSpec,
+    /// Coulomb coefficient μ capping the tangential force.
+    pub friction_coefficient: f64,
+    /// Viscous friction rate γ_t \[1/s].
+    pub gamma_t_per_s: f64,
+    /// Verlet skin of the neighbour list \[m].
+    pub skin_m: f64,
+    /// Whether spheres joined by an intact beam also touch (model.md §11.7).
+    pub between_bonded: bool,
+}
+
+impl Default for Contact {
+    fn default() -> Self {
+        Self {
+            damping: DampingSpec::Rate {
+                gamma_n_per_s: 0.25,
+            },
+            friction_coefficient: 1.0,
+            gamma_t_per_s: 0.05,
+            skin_m: 50e-6,
+            between_bonded: false,
+        }
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TargetKind {
+    None,
+    Static,
+    Vibrating,
+}
+
+/// The frictionless target plate at z = height + amplitude·sin(2πt/period + phase).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Target {
+    pub kind: TargetKind,
+    /// Rest height of the plate surface \[m].
+    pub height_m: f64,
+    pub amplitude_m: f64,
+    pub period_s: f64,
+    pub phase_rad: f64,
+    /// E_w = 70 GPa ([C08]): about 20× the particles' 3 GPa, as the seed states.
+    pub youngs_modulus_pa: f64,
+    pub poisson_ratio: f64,
+}
+
+impl Default for Target {
+    fn default() -> Self {
+        Self {
+            kind: TargetKind::Static,
+            height_m: 0.0,
+            amplitude_m: 0.0,
+            period_s: 12e-6,
+            phase_rad: 0.0,
+            youngs_modulus_pa: 70e9,
+            poisson_ratio: 0.3,
+        }
+    }
+}
+
+/// Which interactions run. Physics switched off here is never computed.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Interactions {
+    pub beams: bool,
+    pub beam_failure: bool,
+    pub particle_contact: bool,
+    pub plate_contact: bool,
+    pub damping: bool,
+    pub friction: bool,
+    /// Viscous drag on every particle \[1/s], for relaxing to rest; 0 (off) in the paper's runs.
+    pub background_damping_per_s: f64,
+}
+
+impl Default for Interactions {
+    fn default() -> Self {
+        Self {
+            beams: true,
+            beam_failure: true,
+            particle_contact: true,
+            plate_contact: true,
+            damping: true,
+            friction: true,
+            background_damping_per_s: 0.0,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Integrator {
+    pub scheme: Scheme,
+    /// Δt \[s]: 3 ns in the seed paper, 10 ns in [C08].
+    pub time_step_s: f64,
+    pub gear_c0: GearC0,
+}
+
+impl Default for Integrator {
+    fn default() -> Self {
+        Self {
+            scheme: Scheme::Gear6,
+            time_step_s: 3e-9,
+            gear_c0: GearC0::ThreeSixteenths,
+        }
+    }
+}
+
+/// When the run stops: at `time_s`, or once no beam has broken for `quiet_time_s` while nothing
+/// touches the plate, and at `max_time_s` at the latest.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct End {
+    pub time_s: Option<f64>,
+    pub quiet_time_s: f64,
+    pub max_time_s: f64,
+}
+
+impl Default for End {
+    fn default() -> Self {
+        // [C08] stops once no beam has broken for 50 µs.
+        Self {
+            time_s: None,
+            quiet_time_s: 50e-6,
+            max_time_s: 400e-6,
+        }
+    }
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Output {
+    /// Steps between energy snapshots.
+    pub energy_interval_steps: u64,
+    /// Whether to write the final particle state table.
+    pub final_state: bool,
+}
+
+impl Default for Output {
+    fn default() -> Self {
+        Self {
+            energy_interval_steps: 100,
+            final_state: true,
+        }
+    }
+}
+
+impl Scene {
+    /// Parses a scene from TOML text. `origin` names the file in error messages.
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self, SceneErrors> {
+        toml::from_str(text).map_err(|e| SceneErrors::single(SceneError::parse(origin, &e)))
+    }
+
+    /// Reads and parses a scene file.
+    pub fn load(path: &Path) -> Result<Self, SceneErrors> {
+        let origin = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            SceneErrors::single(SceneError::new(
+                "(file)",
+                origin.clone(),
+                format!("a readable file ({e})"),
+            ))
+        })?;
+        Self::from_toml(&text, &origin)
+    }
+}

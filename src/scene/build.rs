@@ -1,0 +1,248 @@
+//! From a validated scene to the engine's initial state and physics.
+
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+
+use super::validate::{SceneError, SceneErrors, validate};
+use super::{DampingSpec, HertzPrefactor, Scene, TargetKind};
+use crate::engine::beam::{BeamSection, weibull_threshold};
+use crate::engine::contact::{ContactLaw, Friction, NormalDamping};
+use crate::engine::guards::critical_time_step;
+use crate::engine::math::Vec3;
+use crate::engine::simulation::{BeamPhysics, PairContactPhysics, Physics, PlatePhysics};
+use crate::engine::state::{Beams, Particles};
+use crate::engine::target::PlateMotion;
+
+/// A scene turned into what the engine runs.
+pub struct BuiltScene {
+    pub physics: Physics,
+    pub particles: Particles,
+    pub beams: Beams,
+    /// The critical time step of this state under the scene's integrator \[s].
+    pub critical_time_step_s: f64,
+}
+
+/// Sites of a simple cubic lattice inside a ball of diameter D, centred at the origin, and the
+/// nearest-neighbour pairs between them.
+fn lattice_ball(diameter_m: f64, spacing_m: f64) -> (Vec<Vec3>, Vec<[usize; 2]>) {
+    let r_particle = 0.5 * spacing_m;
+    let reach = 0.5 * diameter_m - r_particle;
+    let n = (reach / spacing_m).floor() as i64;
+    let side = (2 * n + 1) as usize;
+    let mut index = vec![usize::MAX; side * side * side];
+    let mut sites = Vec::new();
+    let key = |a: i64, b: i64, c: i64| {
+        (((a + n) as usize * side) + (b + n) as usize) * side + (c + n) as usize
+    };
+    for a in -n..=n {
+        for b in -n..=n {
+            for c in -n..=n {
+                let p = Vec3::new(a as f64, b as f64, c as f64) * spacing_m;
+                if p.norm() <= reach + 1e-12 * spacing_m {
+                    index[key(a, b, c)] = sites.len();
+                    sites.push(p);
+                }
+            }
+        }
+    }
+    let mut pairs = Vec::new();
+    for a in -n..=n {
+        for b in -n..=n {
+            for c in -n..=n {
+                let i = index[key(a, b, c)];
+                if i == usize::MAX {
+                    continue;
+                }
+                for (da, db, dc) in [(1, 0, 0), (0, 1, 0), (0, 0, 1)] {
+                    let (a2, b2, c2) = (a + da, b + db, c + dc);
+                    if a2 > n || b2 > n || c2 > n {
+                        continue;
+                    }
+                    let j = index[key(a2, b2, c2)];
+                    if j != usize::MAX {
+                        pairs.push([i, j]);
+                    }
+                }
+            }
+        }
+    }
+    (sites, pairs)
+}
+
+/// Assembles and checks a scene: range checks, then the state, then the critical time step.
+pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
+    validate(scene)?;
+    let m = &scene.material;
+    let mut particles = Particles::default();
+    let mut lattice_pairs = Vec::new();
+    if let Some(lb) = &scene.particles.lattice_ball {
+        let (sites, pairs) = lattice_ball(lb.diameter_m, lb.spacing_m);
+        let radius = 0.5 * lb.spacing_m;
+        let lowest = sites.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
+        let lift = scene.target.height_m + scene.particles.gap_m + radius - lowest;
+        let v = Vec3::new(0.0, 0.0, -scene.particles.impact_velocity_m_per_s);
+        for s in sites {
+            particles.push(
+                radius,
+                m.particle_density_kg_per_m3,
+                s + Vec3::new(0.0, 0.0, lift),
+                v,
+                Vec3::zeros(),
+            );
+        }
+        lattice_pairs = pairs;
+    }
+    for s in &scene.particles.sphere {
+        particles.push(
+            s.radius_m,
+            m.particle_density_kg_per_m3,
+            s.position_m.into(),
+            s.velocity_m_per_s.into(),
+            s.angular_velocity_rad_per_s.into(),
+        );
+    }
+    if particles.is_empty() {
+        return Err(SceneErrors::single(SceneError::new(
+            "particles",
+            "no particles",
+            "at least one particle",
+        )));
+    }
+
+    let f = &scene.failure;
+    let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
+    // U in (0, 1]: 1 − U' with U' in [0, 1).
+    let mut draw =
+        |scale: f64| weibull_threshold(scale, f.weibull_shape, 1.0 - rng.random::<f64>());
+    let breakable = scene.interactions.beam_failure;
+    let mut beams = Beams::default();
+    let mut errors = Vec::new();
+    let explicit = scene.beams.beam.iter().map(|b| {
+        (
+            [b.i as usize, b.j as usize],
+            b.strain_threshold,
+            b.bending_threshold_rad,
+        )
+    });
+    for ([i, j], eps, theta) in lattice_pairs
+        .into_iter()
+        .map(|p| (p, None, None))
+        .chain(explicit)
+    {
+        if i >= particles.len() || j >= particles.len() {
+            errors.push(SceneError::new(
+                "beams.beam",
+                format!("({i}, {j})"),
+                format!("particle indices below {}", particles.len()),
+            ));
+            continue;
+        }
+        // Draw both thresholds for every beam, so that the sequence does not depend on which
+        // thresholds a scene fixes.
+        let (eps_draw, theta_draw) = (draw(f.strain_scale), draw(f.bending_scale_rad));
+        let (eps, theta) = if breakable {
+            (eps.unwrap_or(eps_draw), theta.unwrap_or(theta_draw))
+        } else {
+            (f64::INFINITY, f64::INFINITY)
+        };
+        beams.push_unstressed(&particles, i, j, eps, theta);
+    }
+    if !errors.is_empty() {
+        return Err(SceneErrors(errors));
+    }
+
+    let physics = physics_of(scene);
+    let critical = critical_time_step(&physics, &particles, &beams);
+    if scene.integrator.time_step_s > critical {
+        return Err(SceneErrors::single(SceneError::new(
+            "integrator.time_step_s",
+            format!("{:e}", scene.integrator.time_step_s),
+            format!(
+                "at most the critical time step {critical:.4e} s of this scene under {:?}",
+                scene.integrator.scheme
+            ),
+        )));
+    }
+    Ok(BuiltScene {
+        physics,
+        particles,
+        beams,
+        critical_time_step_s: critical,
+    })
+}
+
+/// The engine's physics switches and constants for a scene.
+pub fn physics_of(scene: &Scene) -> Physics {
+    let m = &scene.material;
+    let it = &scene.interactions;
+    let ct = &scene.contact;
+    let damping = if !it.damping {
+        NormalDamping::Off
+    } else {
+        match ct.damping {
+            DampingSpec::Rate { gamma_n_per_s } => NormalDamping::Rate { gamma_n_per_s },
+            DampingSpec::Ratio { ratio } => NormalDamping::Ratio { ratio },
+        }
+    };
+    let nu_p = m.particle_poisson_ratio;
+    let pair_modulus = match m.hertz_prefactor {
+        HertzPrefactor::AsPrinted => m.particle_youngs_modulus_pa / (1.0 - nu_p * nu_p),
+        HertzPrefactor::Standard => m.particle_youngs_modulus_pa / (2.0 * (1.0 - nu_p * nu_p)),
+    };
+    let friction = it.friction.then_some(Friction {
+        gamma_t_per_s: ct.gamma_t_per_s,
+        coefficient: ct.friction_coefficient,
+    });
+    let t = &scene.target;
+    let plate = (it.plate_contact && t.kind != TargetKind::None).then(|| {
+        let motion = match t.kind {
+            TargetKind::Vibrating => PlateMotion::Vibrating {
+                height_m: t.height_m,
+                amplitude_m: t.amplitude_m,
+                period_s: t.period_s,
+                phase_rad: t.phase_rad,
+            },
+            _ => PlateMotion::Static {
+                height_m: t.height_m,
+            },
+        };
+        // 1/E* = (1−ν_p²)/E_p + (1−ν_w²)/E_w (model.md §4.1); the plate is frictionless.
+        let modulus = 1.0
+            / ((1.0 - nu_p * nu_p) / m.particle_youngs_modulus_pa
+                + (1.0 - t.poisson_ratio.powi(2)) / t.youngs_modulus_pa);
+        PlatePhysics {
+            motion,
+            law: ContactLaw {
+                effective_modulus_pa: modulus,
+                damping,
+                friction: None,
+            },
+        }
+    });
+    Physics {
+        time_step_s: scene.integrator.time_step_s,
+        scheme: scene.integrator.scheme,
+        gear_c0: scene.integrator.gear_c0,
+        beams: it.beams.then(|| BeamPhysics {
+            section: BeamSection::circular(
+                m.beam_diameter_m,
+                m.beam_youngs_modulus_pa,
+                m.beam_shear_modulus_pa,
+                m.beam_shear_prefactor,
+            ),
+            failure: it.beam_failure.then_some(scene.failure.compression),
+        }),
+        pair_contact: it.particle_contact.then_some(PairContactPhysics {
+            law: ContactLaw {
+                effective_modulus_pa: pair_modulus,
+                damping,
+                friction,
+            },
+            skin_m: ct.skin_m,
+            between_bonded: ct.between_bonded,
+        }),
+        plate,
+        background_damping_per_s: (it.background_damping_per_s > 0.0)
+            .then_some(it.background_damping_per_s),
+    }
+}

@@ -1,0 +1,267 @@
+//! Range checks of a scene, before anything runs. Every problem is reported, not just the first.
+
+use super::{Scene, TargetKind};
+
+/// One problem of a scene: the field, the value found and what is allowed.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SceneError {
+    pub field: String,
+    pub value: String,
+    pub allowed: String,
+}
+
+impl SceneError {
+    pub fn new(
+        field: impl Into<String>,
+        value: impl Into<String>,
+        allowed: impl Into<String>,
+    ) -> Self {
+        Self {
+            field: field.into(),
+            value: value.into(),
+            allowed: allowed.into(),
+        }
+    }
+
+    /// A TOML syntax or type error, with the line and column the parser reports.
+    pub fn parse(origin: &str, e: &toml::de::Error) -> Self {
+        let message = e.message().to_string();
+        let location = e
+            .span()
+            .map(|s| format!(" at byte {}", s.start))
+            .unwrap_or_default();
+        // toml's Display carries the line, column and a caret excerpt.
+        Self::new(
+            format!("{origin}{location}"),
+            message,
+            format!("valid scene TOML:\n{e}"),
+        )
+    }
+}
+
+impl std::fmt::Display for SceneError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{} = {}: expected {}",
+            self.field, self.value, self.allowed
+        )
+    }
+}
+
+/// All problems found in a scene.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct SceneErrors(pub Vec<SceneError>);
+
+impl SceneErrors {
+    pub fn single(e: SceneError) -> Self {
+        Self(vec![e])
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.0.is_empty()
+    }
+
+    /// True if some error names this field (exactly).
+    pub fn names(&self, field: &str) -> bool {
+        self.0.iter().any(|e| e.field == field)
+    }
+}
+
+impl std::fmt::Display for SceneErrors {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        writeln!(f, "{} problem(s) in the scene:", self.0.len())?;
+        for e in &self.0 {
+            writeln!(f, "  - {e}")?;
+        }
+        Ok(())
+    }
+}
+
+impl std::error::Error for SceneErrors {}
+
+/// Collects range violations.
+struct Checker(Vec<SceneError>);
+
+impl Checker {
+    fn positive(&mut self, field: &str, v: f64) {
+        if !(v.is_finite() && v > 0.0) {
+            self.0
+                .push(SceneError::new(field, v.to_string(), "a finite number > 0"));
+        }
+    }
+    fn non_negative(&mut self, field: &str, v: f64) {
+        if !(v.is_finite() && v >= 0.0) {
+            self.0
+                .push(SceneError::new(field, v.to_string(), "a finite number ≥ 0"));
+        }
+    }
+    fn finite(&mut self, field: &str, v: &[f64]) {
+        if !v.iter().all(|x| x.is_finite()) {
+            self.0
+                .push(SceneError::new(field, format!("{v:?}"), "finite numbers"));
+        }
+    }
+    fn poisson(&mut self, field: &str, v: f64) {
+        if !(v.is_finite() && v > -1.0 && v < 0.5) {
+            self.0.push(SceneError::new(
+                field,
+                v.to_string(),
+                "a Poisson ratio in (−1, 0.5)",
+            ));
+        }
+    }
+}
+
+/// Checks every field's range; does not look at the physics of the assembled state (see `build`).
+pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
+    let mut c = Checker(Vec::new());
+    let ps = &scene.particles;
+    let sources = ps.lattice_ball.is_some() as usize + (!ps.sphere.is_empty()) as usize;
+    if sources != 1 {
+        c.0.push(SceneError::new(
+            "particles",
+            format!("{sources} particle sources"),
+            "exactly one of [particles.lattice_ball] or [[particles.sphere]]",
+        ));
+    }
+    if let Some(lb) = &ps.lattice_ball {
+        c.positive("particles.lattice_ball.diameter_m", lb.diameter_m);
+        c.positive("particles.lattice_ball.spacing_m", lb.spacing_m);
+        if lb.spacing_m.is_finite() && lb.diameter_m.is_finite() && lb.spacing_m >= lb.diameter_m {
+            c.0.push(SceneError::new(
+                "particles.lattice_ball.spacing_m",
+                lb.spacing_m.to_string(),
+                format!("less than the ball diameter {} m", lb.diameter_m),
+            ));
+        }
+        c.non_negative(
+            "particles.impact_velocity_m_per_s",
+            ps.impact_velocity_m_per_s,
+        );
+        c.non_negative("particles.gap_m", ps.gap_m);
+    }
+    for (k, s) in ps.sphere.iter().enumerate() {
+        c.positive(&format!("particles.sphere[{k}].radius_m"), s.radius_m);
+        c.finite(&format!("particles.sphere[{k}].position_m"), &s.position_m);
+        c.finite(
+            &format!("particles.sphere[{k}].velocity_m_per_s"),
+            &s.velocity_m_per_s,
+        );
+        c.finite(
+            &format!("particles.sphere[{k}].angular_velocity_rad_per_s"),
+            &s.angular_velocity_rad_per_s,
+        );
+    }
+    let n_explicit = ps.sphere.len() as u32;
+    let mut seen = std::collections::HashSet::new();
+    for (k, b) in scene.beams.beam.iter().enumerate() {
+        if ps.lattice_ball.is_none() {
+            for (name, v) in [("i", b.i), ("j", b.j)] {
+                if v >= n_explicit {
+                    c.0.push(SceneError::new(
+                        format!("beams.beam[{k}].{name}"),
+                        v.to_string(),
+                        format!("a particle index in 0..{n_explicit}"),
+                    ));
+                }
+            }
+        }
+        if b.i == b.j {
+            c.0.push(SceneError::new(
+                format!("beams.beam[{k}]"),
+                format!("({}, {})", b.i, b.j),
+                "two different particles",
+            ));
+        }
+        if !seen.insert((b.i.min(b.j), b.i.max(b.j))) {
+            c.0.push(SceneError::new(
+                format!("beams.beam[{k}]"),
+                format!("({}, {})", b.i, b.j),
+                "a pair not listed before",
+            ));
+        }
+        if let Some(t) = b.strain_threshold {
+            c.positive(&format!("beams.beam[{k}].strain_threshold"), t);
+        }
+        if let Some(t) = b.bending_threshold_rad {
+            c.positive(&format!("beams.beam[{k}].bending_threshold_rad"), t);
+        }
+    }
+    let m = &scene.material;
+    c.positive(
+        "material.particle_density_kg_per_m3",
+        m.particle_density_kg_per_m3,
+    );
+    c.positive(
+        "material.particle_youngs_modulus_pa",
+        m.particle_youngs_modulus_pa,
+    );
+    c.poisson("material.particle_poisson_ratio", m.particle_poisson_ratio);
+    c.positive("material.beam_youngs_modulus_pa", m.beam_youngs_modulus_pa);
+    c.positive("material.beam_shear_modulus_pa", m.beam_shear_modulus_pa);
+    c.positive("material.beam_diameter_m", m.beam_diameter_m);
+    c.positive("material.beam_shear_prefactor", m.beam_shear_prefactor);
+    let f = &scene.failure;
+    c.positive("failure.strain_scale", f.strain_scale);
+    c.positive("failure.bending_scale_rad", f.bending_scale_rad);
+    c.positive("failure.weibull_shape", f.weibull_shape);
+    let ct = &scene.contact;
+    match ct.damping {
+        super::DampingSpec::Rate { gamma_n_per_s } => {
+            c.non_negative("contact.damping.gamma_n_per_s", gamma_n_per_s)
+        }
+        super::DampingSpec::Ratio { ratio } => c.non_negative("contact.damping.ratio", ratio),
+    }
+    c.non_negative("contact.friction_coefficient", ct.friction_coefficient);
+    c.non_negative("contact.gamma_t_per_s", ct.gamma_t_per_s);
+    c.positive("contact.skin_m", ct.skin_m);
+    let t = &scene.target;
+    c.finite("target.height_m", &[t.height_m]);
+    if t.kind != TargetKind::None {
+        c.positive("target.youngs_modulus_pa", t.youngs_modulus_pa);
+        c.poisson("target.poisson_ratio", t.poisson_ratio);
+    }
+    if t.kind == TargetKind::Vibrating {
+        c.non_negative("target.amplitude_m", t.amplitude_m);
+        c.positive("target.period_s", t.period_s);
+        c.finite("target.phase_rad", &[t.phase_rad]);
+    }
+    c.non_negative(
+        "interactions.background_damping_per_s",
+        scene.interactions.background_damping_per_s,
+    );
+    c.positive("integrator.time_step_s", scene.integrator.time_step_s);
+    let e = &scene.end;
+    if let Some(time) = e.time_s {
+        c.positive("end.time_s", time);
+        if time.is_finite()
+            && scene.integrator.time_step_s > 0.0
+            && time < scene.integrator.time_step_s
+        {
+            c.0.push(SceneError::new(
+                "end.time_s",
+                time.to_string(),
+                format!(
+                    "at least one time step ({} s)",
+                    scene.integrator.time_step_s
+                ),
+            ));
+        }
+    } else {
+        c.positive("end.quiet_time_s", e.quiet_time_s);
+        c.positive("end.max_time_s", e.max_time_s);
+    }
+    if scene.output.energy_interval_steps == 0 {
+        c.0.push(SceneError::new(
+            "output.energy_interval_steps",
+            "0",
+            "an integer ≥ 1",
+        ));
+    }
+    if c.0.is_empty() {
+        Ok(())
+    } else {
+        Err(SceneErrors(c.0))
+    }
+}
