@@ -40,10 +40,7 @@ enum Command {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     if let Some(n) = cli.threads {
-        if let Err(e) = rayon::ThreadPoolBuilder::new()
-            .num_threads(n)
-            .build_global()
-        {
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
             eprintln!("error: --threads {n}: {e}");
             return ExitCode::FAILURE;
         }
@@ -57,10 +54,7 @@ fn main() -> ExitCode {
                     return ExitCode::FAILURE;
                 }
             };
-            let options = sonofrag::run::RunOptions {
-                out_dir: Some(out.clone()),
-                progress: !quiet,
-            };
+            let options = sonofrag::run::RunOptions { out_dir: Some(out.clone()), progress: !quiet };
             match sonofrag::run::run(&scene, &options) {
                 Ok(s) => {
                     println!(
@@ -76,10 +70,7 @@ fn main() -> ExitCode {
                         s.plate.peak_force_n,
                         s.energy_balance_relative_error
                     );
-                    println!(
-                        "outputs in {}: summary.json, energies.csv, final_particles.csv",
-                        out.display()
-                    );
+                    println!("outputs in {}: summary.json, energies.csv, final_particles.csv", out.display());
                     ExitCode::SUCCESS
                 }
                 Err(e) => {
@@ -88,23 +79,23 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Check { scene } => match sonofrag::scene::Scene::load(&scene)
-            .and_then(|s| sonofrag::scene::build(&s).map(|b| (s, b)))
-        {
-            Ok((_, built)) => {
-                println!(
-                    "{}: ok ({} particles, {} beams, critical time step {:.3e} s)",
-                    scene.display(),
-                    built.particles.len(),
-                    built.beams.len(),
-                    built.critical_time_step_s
-                );
-                ExitCode::SUCCESS
+        Command::Check { scene } => {
+            match sonofrag::scene::Scene::load(&scene).and_then(|s| sonofrag::scene::build(&s).map(|b| (s, b))) {
+                Ok((_, built)) => {
+                    println!(
+                        "{}: ok ({} particles, {} beams, critical time step {:.3e} s)",
+                        scene.display(),
+                        built.particles.len(),
+                        built.beams.len(),
+                        built.critical_time_step_s
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("{}: {e}", scene.display());
+                    ExitCode::FAILURE
+                }
             }
-            Err(e) => {
-                eprintln!("{}: {e}", scene.display());
-                ExitCode::FAILURE
-            }
-        },
+        }
     }
 }

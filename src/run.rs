@@ -82,25 +82,18 @@ impl From<std::io::Error> for RunError {
 
 /// The first-to-last relative error of the energy balance.
 pub fn balance_error(start: &Energies, end: &Energies) -> f64 {
-    let scale = start
-        .mechanical_j()
-        .abs()
-        .max(end.plate_work_j.abs())
-        .max(f64::MIN_POSITIVE);
+    let scale =
+        start.mechanical_j().abs().max(end.plate_work_j.abs()).max(end.external_work_j.abs()).max(f64::MIN_POSITIVE);
     (end.balance_j() - start.balance_j()) / scale
 }
 
 /// Runs a scene to its end condition. Energies go to `energies.csv` as the run goes, so a run
 /// stopped by a non-finite value leaves what it had.
 pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> {
-    let BuiltScene {
-        physics,
-        particles,
-        beams,
-        critical_time_step_s,
-    } = crate::scene::build(scene).map_err(RunError::Scene)?;
+    let BuiltScene { physics, particles, beams, loads, critical_time_step_s } =
+        crate::scene::build(scene).map_err(RunError::Scene)?;
     let wall = Instant::now();
-    let mut sim = Simulation::new(physics, particles, beams);
+    let mut sim = Simulation::new(physics, particles, beams, loads);
     let dt = physics.time_step_s;
     let energies_start = sim.energies();
     let mut energy_log = match &options.out_dir {
@@ -136,23 +129,14 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         }
         if sim.step % 200 == 0 {
             bar.set_position(sim.step);
-            bar.set_message(format!(
-                "t = {:.2} µs, {broken} beams broken",
-                sim.time_s * 1e6
-            ));
+            bar.set_message(format!("t = {:.2} µs, {broken} beams broken", sim.time_s * 1e6));
         }
         if sim.step >= max_steps {
-            break if end.time_s.is_some() {
-                EndReason::TimeReached
-            } else {
-                EndReason::MaxTimeReached
-            };
+            break if end.time_s.is_some() { EndReason::TimeReached } else { EndReason::MaxTimeReached };
         }
         if end.time_s.is_none() {
             let touching = sim.plate.touching_particles > 0;
-            let last_event = last_break_s
-                .unwrap_or(0.0)
-                .max(sim.plate.last_contact_s.unwrap_or(0.0));
+            let last_event = last_break_s.unwrap_or(0.0).max(sim.plate.last_contact_s.unwrap_or(0.0));
             if !touching && sim.time_s - last_event >= end.quiet_time_s {
                 break EndReason::Quiet;
             }
@@ -211,13 +195,13 @@ fn progress_bar(show: bool, steps: u64) -> indicatif::ProgressBar {
 }
 
 const ENERGY_HEADER: &str = "time_s,kinetic_translational_j,kinetic_rotational_j,beam_elastic_j,contact_elastic_j,\
-plate_contact_elastic_j,plate_work_j,contact_damping_dissipated_j,plate_damping_dissipated_j,friction_dissipated_j,\
+plate_contact_elastic_j,plate_work_j,external_work_j,contact_damping_dissipated_j,plate_damping_dissipated_j,friction_dissipated_j,\
 background_damping_dissipated_j,breakage_dissipated_j,balance_j";
 
 fn write_energy_row(w: &mut impl Write, e: &Energies) -> std::io::Result<()> {
     writeln!(
         w,
-        "{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+        "{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
         e.time_s,
         e.kinetic_translational_j,
         e.kinetic_rotational_j,
@@ -225,6 +209,7 @@ fn write_energy_row(w: &mut impl Write, e: &Energies) -> std::io::Result<()> {
         e.contact_elastic_j,
         e.plate_contact_elastic_j,
         e.plate_work_j,
+        e.external_work_j,
         e.contact_damping_dissipated_j,
         e.plate_damping_dissipated_j,
         e.friction_dissipated_j,
@@ -236,10 +221,7 @@ fn write_energy_row(w: &mut impl Write, e: &Energies) -> std::io::Result<()> {
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> std::io::Result<()> {
     let tmp = path.with_extension("json.tmp");
-    std::fs::write(
-        &tmp,
-        serde_json::to_string_pretty(value).expect("serialisable summary"),
-    )?;
+    std::fs::write(&tmp, serde_json::to_string_pretty(value).expect("serialisable summary"))?;
     std::fs::rename(tmp, path)
 }
 
@@ -256,21 +238,7 @@ fn write_final_state(path: &Path, sim: &Simulation) -> std::io::Result<()> {
         writeln!(
             w,
             "{i},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
-            p.radius[i],
-            p.mass[i],
-            x.x,
-            x.y,
-            x.z,
-            v.x,
-            v.y,
-            v.z,
-            w_.x,
-            w_.y,
-            w_.z,
-            q.w,
-            q.i,
-            q.j,
-            q.k
+            p.radius[i], p.mass[i], x.x, x.y, x.z, v.x, v.y, v.z, w_.x, w_.y, w_.z, q.w, q.i, q.j, q.k
         )?;
     }
     w.flush()?;

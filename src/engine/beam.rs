@@ -31,12 +31,7 @@ pub struct BeamSection {
 
 impl BeamSection {
     /// A circular section of diameter `d` with moduli E and G.
-    pub fn circular(
-        diameter_m: f64,
-        youngs_modulus_pa: f64,
-        shear_modulus_pa: f64,
-        shear_prefactor: f64,
-    ) -> Self {
+    pub fn circular(diameter_m: f64, youngs_modulus_pa: f64, shear_modulus_pa: f64, shear_prefactor: f64) -> Self {
         let pi = std::f64::consts::PI;
         let area = pi * diameter_m.powi(2) / 4.0;
         let second_moment = pi * diameter_m.powi(4) / 64.0;
@@ -128,10 +123,7 @@ pub fn load(section: &BeamSection, def: &BeamDeformation, rest_length_m: f64) ->
     let twist = x * (gj_l * def.twist_rad);
     BeamLoad {
         force_j: axial_j - shear_i,
-        torque: [
-            (pi * 4.0 + pj * 2.0) * (-ei_l) + twist,
-            (pi * 2.0 + pj * 4.0) * (-ei_l) - twist,
-        ],
+        torque: [(pi * 4.0 + pj * 2.0) * (-ei_l) + twist, (pi * 2.0 + pj * 4.0) * (-ei_l) - twist],
     }
 }
 
@@ -141,8 +133,7 @@ pub fn strain_energy(section: &BeamSection, def: &BeamDeformation, rest_length_m
     let [pi, pj] = def.phi;
     0.5 * section.axial_rigidity_n * rest_length_m * def.strain * def.strain
         + 0.5 * section.torsional_rigidity_n_m2 / rest_length_m * def.twist_rad * def.twist_rad
-        + 2.0 * section.bending_rigidity_n_m2 / rest_length_m
-            * (pi.norm_squared() + pi.dot(&pj) + pj.norm_squared())
+        + 2.0 * section.bending_rigidity_n_m2 / rest_length_m * (pi.norm_squared() + pi.dot(&pj) + pj.norm_squared())
 }
 
 /// How compression enters the strain term of the failure rule (model.md §3, §11.4).
@@ -181,10 +172,7 @@ pub fn failure_terms(
         CompressionRule::TensionOnly => def.strain.max(0.0),
     };
     let theta = def.phi[0].norm().max(def.phi[1].norm());
-    FailureTerms {
-        strain_term: (eps / strain_threshold).powi(2),
-        bending_term: theta / bending_threshold_rad,
-    }
+    FailureTerms { strain_term: (eps / strain_threshold).powi(2), bending_term: theta / bending_threshold_rad }
 }
 
 /// Draws a Weibull threshold by inversion, x0·(−ln U)^{1/k} with U ∈ (0, 1] (model.md §3).

@@ -101,11 +101,7 @@ pub fn pair_load(
     let v_rel = (vel[1] + angvel[1].cross(&arm_j)) - (vel[0] + angvel[0].cross(&arm_i));
     let v_n = v_rel.dot(&n);
     let (f_n, damping_power) = normal_force(law, k, overlap, m_eff, v_n);
-    let mut out = PairLoad {
-        force_j: n * f_n,
-        damping_power_w: damping_power,
-        ..Default::default()
-    };
+    let mut out = PairLoad { force_j: n * f_n, damping_power_w: damping_power, ..Default::default() };
     if let Some(fr) = law.friction {
         let v_t = v_rel - n * v_n;
         let speed_t = v_t.norm();
@@ -151,10 +147,5 @@ pub fn plate_load(
     }
     let k = hertz_prefactor(law.effective_modulus_pa, radius);
     let (f_n, damping_power) = normal_force(law, k, overlap, mass, v_z - plate_v_z);
-    PlateLoad {
-        force_z_n: f_n,
-        overlap_m: overlap,
-        damping_power_w: damping_power,
-        plate_power_w: f_n * plate_v_z,
-    }
+    PlateLoad { force_z_n: f_n, overlap_m: overlap, damping_power_w: damping_power, plate_power_w: f_n * plate_v_z }
 }

@@ -12,14 +12,7 @@ pub enum Quadrature {
     Trapezoid,
 }
 
-const GEAR6_FIRST_ORDER: [f64; 6] = [
-    95.0 / 288.0,
-    1.0,
-    25.0 / 24.0,
-    35.0 / 72.0,
-    5.0 / 48.0,
-    1.0 / 120.0,
-];
+const GEAR6_FIRST_ORDER: [f64; 6] = [95.0 / 288.0, 1.0, 25.0 / 24.0, 35.0 / 72.0, 5.0 / 48.0, 1.0 / 120.0];
 
 /// The running time integral of one power \[J].
 #[derive(Clone, Copy, Debug, Default)]
@@ -84,6 +77,8 @@ pub struct Powers {
     pub plate_damping_w: f64,
     pub friction_w: f64,
     pub background_damping_w: f64,
+    /// Power of the scene's constant external loads, Σ F·v + T·ω.
+    pub external_w: f64,
 }
 
 /// Accumulated work of every non-conservative mechanism.
@@ -94,29 +89,25 @@ pub struct EnergyLedger {
     pub plate_damping: WorkIntegral,
     pub friction: WorkIntegral,
     pub background_damping: WorkIntegral,
+    pub external_work: WorkIntegral,
     /// Strain energy of beams at the instant they broke \[J].
     pub breakage_j: f64,
 }
 
 impl EnergyLedger {
-    fn integrals(&mut self) -> [&mut WorkIntegral; 5] {
+    fn integrals(&mut self) -> [&mut WorkIntegral; 6] {
         [
             &mut self.plate_work,
             &mut self.contact_damping,
             &mut self.plate_damping,
             &mut self.friction,
             &mut self.background_damping,
+            &mut self.external_work,
         ]
     }
 
-    fn values(p: &Powers) -> [f64; 5] {
-        [
-            p.plate_w,
-            p.contact_damping_w,
-            p.plate_damping_w,
-            p.friction_w,
-            p.background_damping_w,
-        ]
+    fn values(p: &Powers) -> [f64; 6] {
+        [p.plate_w, p.contact_damping_w, p.plate_damping_w, p.friction_w, p.background_damping_w, p.external_w]
     }
 
     pub fn start(&mut self, q: Quadrature, p: &Powers, dt: f64) {
@@ -149,6 +140,8 @@ pub struct Energies {
     pub contact_elastic_j: f64,
     pub plate_contact_elastic_j: f64,
     pub plate_work_j: f64,
+    /// Work of the scene's constant external loads \[J].
+    pub external_work_j: f64,
     pub contact_damping_dissipated_j: f64,
     pub plate_damping_dissipated_j: f64,
     pub friction_dissipated_j: f64,
@@ -163,10 +156,7 @@ impl Energies {
 
     /// Kinetic plus all stored elastic energy \[J].
     pub fn mechanical_j(&self) -> f64 {
-        self.kinetic_j()
-            + self.beam_elastic_j
-            + self.contact_elastic_j
-            + self.plate_contact_elastic_j
+        self.kinetic_j() + self.beam_elastic_j + self.contact_elastic_j + self.plate_contact_elastic_j
     }
 
     pub fn dissipated_j(&self) -> f64 {
@@ -177,9 +167,9 @@ impl Energies {
             + self.breakage_dissipated_j
     }
 
-    /// Mechanical + dissipated − plate work: constant in exact arithmetic (model.md §8).
+    /// Mechanical + dissipated − work put in: constant in exact arithmetic (model.md §8).
     pub fn balance_j(&self) -> f64 {
-        self.mechanical_j() + self.dissipated_j() - self.plate_work_j
+        self.mechanical_j() + self.dissipated_j() - self.plate_work_j - self.external_work_j
     }
 }
 

@@ -35,10 +35,7 @@ pub fn max_angular_frequency(physics: &Physics, particles: &Particles, beams: &B
                 let k_c = s.shear_prefactor * ei / (l * l);
                 let k_r = (s.torsional_rigidity_n_m2 / l).max(4.0 * ei / l);
                 let k_r_other = (s.torsional_rigidity_n_m2 / l).max(2.0 * ei / l);
-                row_t += k_t / m
-                    + k_t / (m * mq).sqrt()
-                    + k_c / (m * inertia).sqrt()
-                    + k_c / (m * iq).sqrt();
+                row_t += k_t / m + k_t / (m * mq).sqrt() + k_c / (m * inertia).sqrt() + k_c / (m * iq).sqrt();
                 row_r += k_r / inertia
                     + k_r_other / (inertia * iq).sqrt()
                     + k_c / (inertia * m).sqrt()
@@ -49,11 +46,7 @@ pub fn max_angular_frequency(physics: &Physics, particles: &Particles, beams: &B
         let r = particles.radius[p];
         if let Some(pc) = physics.pair_contact {
             // Bonded neighbours only touch when declared; the free slots can hold contacts.
-            let slots = if pc.between_bonded {
-                MAX_CONTACTS
-            } else {
-                MAX_CONTACTS.saturating_sub(n_beams)
-            };
+            let slots = if pc.between_bonded { MAX_CONTACTS } else { MAX_CONTACTS.saturating_sub(n_beams) };
             let k_n = 1.5 * hertz_prefactor(pc.law.effective_modulus_pa, 0.5 * r) * r.sqrt();
             row_t += slots as f64 * 2.0 * k_n / m;
         }
@@ -68,9 +61,5 @@ pub fn max_angular_frequency(physics: &Physics, particles: &Particles, beams: &B
 /// The critical time step \[s] of the scene under its integrator.
 pub fn critical_time_step(physics: &Physics, particles: &Particles, beams: &Beams) -> f64 {
     let omega = max_angular_frequency(physics, particles, beams);
-    if omega > 0.0 {
-        physics.scheme.stability_limit() / omega
-    } else {
-        f64::INFINITY
-    }
+    if omega > 0.0 { physics.scheme.stability_limit() / omega } else { f64::INFINITY }
 }

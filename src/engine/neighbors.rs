@@ -94,10 +94,7 @@ impl NeighborList {
     /// contacts between rebuilds. This is checked only by a debug assertion; in release builds a
     /// bad skin gives a useless but panic-free list.
     pub fn new(n_particles: usize, skin_m: f64) -> Self {
-        debug_assert!(
-            skin_m > 0.0 && skin_m.is_finite(),
-            "Verlet skin must be positive and finite, got {skin_m}"
-        );
+        debug_assert!(skin_m > 0.0 && skin_m.is_finite(), "Verlet skin must be positive and finite, got {skin_m}");
         NeighborList {
             pairs: Vec::new(),
             adj_start: vec![0; n_particles + 1],
@@ -124,24 +121,17 @@ impl NeighborList {
         }
         let half = 0.5 * self.skin_m;
         let lim2 = half * half;
-        pos.par_iter()
-            .zip(self.ref_pos.par_iter())
-            .with_min_len(4096)
-            .any(|(p, q)| {
-                let d2 = (p - q).norm_squared();
-                d2 > lim2 || d2.is_nan()
-            })
+        pos.par_iter().zip(self.ref_pos.par_iter()).with_min_len(4096).any(|(p, q)| {
+            let d2 = (p - q).norm_squared();
+            d2 > lim2 || d2.is_nan()
+        })
     }
 
     /// Rebuilds the pair list and CSR from positions `pos` \[m] and radii `radius` \[m].
     ///
     /// Panics if the slices differ in length or there are `u32::MAX` or more particles.
     pub fn rebuild(&mut self, pos: &[Vec3], radius: &[f64]) {
-        assert_eq!(
-            pos.len(),
-            radius.len(),
-            "positions and radii differ in length"
-        );
+        assert_eq!(pos.len(), radius.len(), "positions and radii differ in length");
         let n = pos.len();
         assert!(n < u32::MAX as usize, "too many particles for u32 indices");
         let skin = self.skin_m;
@@ -183,12 +173,7 @@ impl NeighborList {
                     )
                 },
             );
-        let r_max = radius
-            .par_iter()
-            .with_min_len(4096)
-            .copied()
-            .filter(|r| r.is_finite())
-            .reduce(|| 0.0, f64::max);
+        let r_max = radius.par_iter().with_min_len(4096).copied().filter(|r| r.is_finite()).reduce(|| 0.0, f64::max);
         let mut extent = 0.0f64;
         for a in 0..3 {
             if hi[a] > lo[a] {
@@ -211,9 +196,8 @@ impl NeighborList {
         self.keyed.clear();
         self.keyed.extend(pos.iter().enumerate().map(|(i, p)| {
             // `as u64` saturates (NaN → 0); the clamp keeps neighbours c ± 1 representable.
-            let c = [0, 1, 2].map(|a| {
-                ((((p[a] - lo[a]) * inv_h).floor() as u64).saturating_add(1)).clamp(1, MAX_COORD)
-            });
+            let c =
+                [0, 1, 2].map(|a| ((((p[a] - lo[a]) * inv_h).floor() as u64).saturating_add(1)).clamp(1, MAX_COORD));
             (pack(c[0], c[1], c[2]), i as u32)
         }));
         self.keyed.par_sort_unstable();
@@ -235,27 +219,13 @@ impl NeighborList {
         let keys = &self.sorted_keys[..];
         let pr = &self.sorted_pr[..];
         let idx = &self.sorted_idx[..];
-        self.chunk_out[..n_chunks]
-            .par_iter_mut()
-            .enumerate()
-            .for_each(|(c, out)| {
-                out.clear();
-                search_chunk(
-                    c * CHUNK,
-                    ((c + 1) * CHUNK).min(n),
-                    keys,
-                    pr,
-                    idx,
-                    skin,
-                    out,
-                );
-            });
+        self.chunk_out[..n_chunks].par_iter_mut().enumerate().for_each(|(c, out)| {
+            out.clear();
+            search_chunk(c * CHUNK, ((c + 1) * CHUNK).min(n), keys, pr, idx, skin, out);
+        });
 
         let total: usize = self.chunk_out[..n_chunks].iter().map(Vec::len).sum();
-        assert!(
-            total < (u32::MAX / 2) as usize,
-            "too many pairs for u32 CSR entries"
-        );
+        assert!(total < (u32::MAX / 2) as usize, "too many pairs for u32 CSR entries");
         for out in &self.chunk_out[..n_chunks] {
             self.pairs.extend_from_slice(out);
         }
@@ -316,38 +286,20 @@ impl NeighborList {
             (self.adj.as_ptr() as usize, self.adj.capacity()),
             (self.ref_pos.as_ptr() as usize, self.ref_pos.capacity()),
             (self.keyed.as_ptr() as usize, self.keyed.capacity()),
-            (
-                self.sorted_keys.as_ptr() as usize,
-                self.sorted_keys.capacity(),
-            ),
+            (self.sorted_keys.as_ptr() as usize, self.sorted_keys.capacity()),
             (self.sorted_pr.as_ptr() as usize, self.sorted_pr.capacity()),
-            (
-                self.sorted_idx.as_ptr() as usize,
-                self.sorted_idx.capacity(),
-            ),
+            (self.sorted_idx.as_ptr() as usize, self.sorted_idx.capacity()),
             (self.cursor.as_ptr() as usize, self.cursor.capacity()),
             (self.chunk_out.as_ptr() as usize, self.chunk_out.capacity()),
         ];
-        v.extend(
-            self.chunk_out
-                .iter()
-                .map(|b| (b.as_ptr() as usize, b.capacity())),
-        );
+        v.extend(self.chunk_out.iter().map(|b| (b.as_ptr() as usize, b.capacity())));
         v
     }
 }
 
 /// Candidate pairs of the sorted particles `s0..s1` with partners later in sorted order, over the
 /// own cell and the 13 lexicographically larger neighbour cells.
-fn search_chunk(
-    s0: usize,
-    s1: usize,
-    keys: &[u64],
-    pr: &[[f64; 4]],
-    idx: &[u32],
-    skin: f64,
-    out: &mut Vec<[u32; 2]>,
-) {
+fn search_chunk(s0: usize, s1: usize, keys: &[u64], pr: &[[f64; 4]], idx: &[u32], skin: f64, out: &mut Vec<[u32; 2]>) {
     // Column offsets (dx, dy) whose three cells z−1..z+1 all lie after the own cell.
     const COLUMNS: [(i64, i64); 4] = [(0, 1), (1, -1), (1, 0), (1, 1)];
     let mut cached_key = u64::MAX;
@@ -403,17 +355,9 @@ mod tests {
     fn packing(n: usize, side: f64, seed: u64) -> (Vec<Vec3>, Vec<f64>) {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let pos = (0..n)
-            .map(|_| {
-                Vec3::new(
-                    rng.random_range(0.0..side),
-                    rng.random_range(0.0..side),
-                    rng.random_range(0.0..side),
-                )
-            })
+            .map(|_| Vec3::new(rng.random_range(0.0..side), rng.random_range(0.0..side), rng.random_range(0.0..side)))
             .collect();
-        let radius = (0..n)
-            .map(|_| if rng.random_bool(0.5) { R_BIG } else { R_SMALL })
-            .collect();
+        let radius = (0..n).map(|_| if rng.random_bool(0.5) { R_BIG } else { R_SMALL }).collect();
         (pos, radius)
     }
 
@@ -458,11 +402,7 @@ mod tests {
             let (pos, radius) = packing(2000, side, seed);
             let mut nl = NeighborList::new(pos.len(), skin);
             nl.rebuild(&pos, &radius);
-            assert!(
-                nl.pairs.len() > 2000,
-                "test packing too sparse: {}",
-                nl.pairs.len()
-            );
+            assert!(nl.pairs.len() > 2000, "test packing too sparse: {}", nl.pairs.len());
             assert_matches_brute(&nl, &pos, &radius);
         }
     }
@@ -475,10 +415,7 @@ mod tests {
         for i in 0..n1 {
             for j in 0..n1 {
                 for k in 0..n1 {
-                    pos.push(
-                        Vec3::new(i as f64, j as f64, k as f64) * (2.0 * R_BIG)
-                            + Vec3::repeat(-1.0e-3),
-                    );
+                    pos.push(Vec3::new(i as f64, j as f64, k as f64) * (2.0 * R_BIG) + Vec3::repeat(-1.0e-3));
                 }
             }
         }
@@ -508,19 +445,13 @@ mod tests {
             // arrays plus the per-chunk outputs (at most twice the pairs, from doubling).
             max_pairs = max_pairs.max(nl.pairs.len());
             let scratch = nl.scratch_elements();
-            assert!(
-                scratch <= 6 * n + 2 * max_pairs + 64,
-                "scratch {scratch}, n = {n}, pairs ≤ {max_pairs}"
-            );
+            assert!(scratch <= 6 * n + 2 * max_pairs + 64, "scratch {scratch}, n = {n}, pairs ≤ {max_pairs}");
             assert!(nl.pairs.capacity() <= 2 * max_pairs + 16);
             assert!(nl.adj.capacity() <= 4 * max_pairs + 16);
         }
         let width = 8e-3 * 125.0;
         assert!(width / h > 1000.0, "the cloud must span over 1000 cells");
-        assert!(
-            nl.pairs.len() < max_pairs / 10,
-            "the cloud did not thin out"
-        );
+        assert!(nl.pairs.len() < max_pairs / 10, "the cloud did not thin out");
     }
 
     #[test]
@@ -552,11 +483,7 @@ mod tests {
         // Every particle moves a bit under skin/2 in a random direction.
         let mut rng = ChaCha8Rng::seed_from_u64(9);
         for p in pos.iter_mut() {
-            let d = Vec3::new(
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-                rng.random_range(-1.0..1.0),
-            );
+            let d = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
             *p += d.normalize() * (0.49 * skin);
         }
         assert!(!nl.needs_rebuild(&pos));
@@ -585,15 +512,11 @@ mod tests {
         // Large enough for many chunks, so work is really split.
         let (pos, radius) = packing(20_000, 14e-3, 21);
         let run = |k: usize| {
-            rayon::ThreadPoolBuilder::new()
-                .num_threads(k)
-                .build()
-                .unwrap()
-                .install(|| {
-                    let mut nl = NeighborList::new(pos.len(), 0.05e-3);
-                    nl.rebuild(&pos, &radius);
-                    (nl.pairs, nl.adj_start, nl.adj)
-                })
+            rayon::ThreadPoolBuilder::new().num_threads(k).build().unwrap().install(|| {
+                let mut nl = NeighborList::new(pos.len(), 0.05e-3);
+                nl.rebuild(&pos, &radius);
+                (nl.pairs, nl.adj_start, nl.adj)
+            })
         };
         let one = run(1);
         assert!(one.0.len() > 20_000);
@@ -647,9 +570,7 @@ mod tests {
         assert_matches_brute(&nl, &pos, &radius);
 
         // Zero radii, and a non-finite position that simply pairs with nothing.
-        let mut pos: Vec<Vec3> = (0..10)
-            .map(|i| Vec3::new(i as f64 * 1e-5, 0.0, 0.0))
-            .collect();
+        let mut pos: Vec<Vec3> = (0..10).map(|i| Vec3::new(i as f64 * 1e-5, 0.0, 0.0)).collect();
         pos.push(Vec3::new(f64::NAN, 0.0, 0.0));
         pos.push(Vec3::new(f64::INFINITY, 0.0, 0.0));
         let radius = vec![0.0; pos.len()];

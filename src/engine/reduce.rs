@@ -44,14 +44,9 @@ mod tests {
 
     #[test]
     fn same_bits_for_one_and_two_threads() {
-        let xs: Vec<f64> = (0..100_000)
-            .map(|i| ((i as f64) * 0.37).sin() * 1e-3 + 1.0 / (i as f64 + 1.0))
-            .collect();
+        let xs: Vec<f64> = (0..100_000).map(|i| ((i as f64) * 0.37).sin() * 1e-3 + 1.0 / (i as f64 + 1.0)).collect();
         let run = |threads| {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(threads)
-                .build()
-                .unwrap();
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
             pool.install(|| block_sum(&xs, &mut Vec::new(), |_, &x| [x, x * x]))
         };
         let (a, b) = (run(1), run(2));

@@ -56,6 +56,16 @@ pub struct Physics {
     pub background_damping_per_s: Option<f64>,
 }
 
+/// Constant external loads and fixed particles: what analytic test scenes (a clamped cantilever
+/// with a tip load) declare. Empty for impact scenes, and then never visited.
+#[derive(Clone, Debug, Default)]
+pub struct Loads {
+    /// (particle, force \[N], torque \[N·m]), constant in time.
+    pub external: Vec<(u32, Vec3, Vec3)>,
+    /// Particles held at their initial position and orientation.
+    pub fixed: Vec<u32>,
+}
+
 /// A beam that failed, with what the criterion saw (model.md §3).
 #[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize, PartialEq)]
 pub struct BeamFailure {
@@ -146,6 +156,7 @@ pub struct Simulation {
     pub plate: PlateRecord,
     pub ledger: EnergyLedger,
     pub times: PhaseTimes,
+    pub loads: Loads,
     integrator: Integrator,
     beam_adjacency: BeamAdjacency,
     beam_load: Vec<BeamLoad>,
@@ -161,14 +172,10 @@ pub struct Simulation {
 
 impl Simulation {
     /// Sets up the run from an initial state; evaluates the initial forces.
-    pub fn new(physics: Physics, particles: Particles, beams: Beams) -> Self {
+    pub fn new(physics: Physics, particles: Particles, beams: Beams, loads: Loads) -> Self {
         let n = particles.len();
         let beam_adjacency = BeamAdjacency::build(n, &beams);
-        let beam_status = beams
-            .intact
-            .iter()
-            .map(|&ok| if ok { BEAM_OK } else { BEAM_BROKEN })
-            .collect();
+        let beam_status = beams.intact.iter().map(|&ok| if ok { BEAM_OK } else { BEAM_BROKEN }).collect();
         let neighbors = physics.pair_contact.map(|c| NeighborList::new(n, c.skin_m));
         let mut sim = Self {
             physics,
@@ -182,6 +189,7 @@ impl Simulation {
             plate: PlateRecord::default(),
             ledger: EnergyLedger::default(),
             times: PhaseTimes::default(),
+            loads,
             // Replaced below once the initial forces are known.
             integrator: Integrator::Verlet(super::integrate::Verlet::new(&Particles::default())),
             beam_adjacency,
@@ -245,13 +253,14 @@ impl Simulation {
         if let Some(plate) = self.physics.plate {
             let (z_w, v_w) = (plate.motion.height(t), plate.motion.velocity(t));
             let p = &self.particles;
-            (&mut self.plate_load, (&p.pos, &p.vel, &p.radius, &p.mass))
-                .into_par_iter()
-                .for_each(|(out, (x, v, r, m))| {
+            (&mut self.plate_load, (&p.pos, &p.vel, &p.radius, &p.mass)).into_par_iter().for_each(
+                |(out, (x, v, r, m))| {
                     *out = contact::plate_load(&plate.law, x.z, v.z, *r, *m, z_w, v_w);
-                });
+                },
+            );
         }
         self.gather();
+        self.apply_loads();
         self.sum_powers();
         self.times.contacts += t2.elapsed();
     }
@@ -288,17 +297,12 @@ impl Simulation {
 
     /// Turns this evaluation's breaking beams into failures, in beam order.
     fn commit_failures(&mut self, section: &BeamSection) {
-        let [breaking, ..] = block_sum(&self.beam_status, &mut self.scratch, |_, &s| {
-            [(s == BEAM_BREAKING) as u8 as f64, 0.0, 0.0, 0.0]
-        });
+        let [breaking, ..] =
+            block_sum(&self.beam_status, &mut self.scratch, |_, &s| [(s == BEAM_BREAKING) as u8 as f64, 0.0, 0.0, 0.0]);
         if breaking == 0.0 {
             return;
         }
-        let compression = self
-            .physics
-            .beams
-            .and_then(|b| b.failure)
-            .unwrap_or(CompressionRule::Symmetric);
+        let compression = self.physics.beams.and_then(|b| b.failure).unwrap_or(CompressionRule::Symmetric);
         let p = &self.particles;
         for b in 0..self.beams.len() {
             if self.beam_status[b] != BEAM_BREAKING {
@@ -316,12 +320,8 @@ impl Simulation {
                 &self.beams.ref_body[b],
                 l0,
             );
-            let terms = beam::failure_terms(
-                &def,
-                self.beams.strain_threshold[b],
-                self.beams.bending_threshold[b],
-                compression,
-            );
+            let terms =
+                beam::failure_terms(&def, self.beams.strain_threshold[b], self.beams.bending_threshold[b], compression);
             let energy = beam::strain_energy(section, &def, l0);
             let mid = 0.5 * (p.pos[iu] + p.pos[ju]);
             self.failures.push(BeamFailure {
@@ -335,11 +335,7 @@ impl Simulation {
                 theta_j_rad: def.phi[1].norm(),
                 strain_term: terms.strain_term,
                 bending_term: terms.bending_term,
-                mode: if terms.strain_term >= terms.bending_term {
-                    FailureMode::Strain
-                } else {
-                    FailureMode::Bending
-                },
+                mode: if terms.strain_term >= terms.bending_term { FailureMode::Strain } else { FailureMode::Bending },
                 energy_j: energy,
             });
             self.ledger.breakage_j += energy;
@@ -355,10 +351,11 @@ impl Simulation {
             let adj = &self.beam_adjacency;
             let beams = &self.beams;
             self.pair_beam.clear();
-            self.pair_beam.extend(nl.pairs.iter().map(|&[i, j]| {
-                adj.beam_between(beams, i as usize, j as usize)
-                    .map_or(NO_BEAM, |b| b as u32)
-            }));
+            self.pair_beam.extend(
+                nl.pairs
+                    .iter()
+                    .map(|&[i, j]| adj.beam_between(beams, i as usize, j as usize).map_or(NO_BEAM, |b| b as u32)),
+            );
             self.pair_load.resize(nl.pairs.len(), PairLoad::default());
         }
     }
@@ -368,24 +365,22 @@ impl Simulation {
         let p = &self.particles;
         let intact = &self.beams.intact;
         let between_bonded = pc.between_bonded;
-        (&mut self.pair_load, &nl.pairs, &self.pair_beam)
-            .into_par_iter()
-            .for_each(|(out, &[i, j], &beam)| {
-                if !between_bonded && beam != NO_BEAM && intact[beam as usize] {
-                    *out = PairLoad::default();
-                    return;
-                }
-                let (i, j) = (i as usize, j as usize);
-                *out = contact::pair_load(
-                    &pc.law,
-                    [&p.pos[i], &p.pos[j]],
-                    [&p.vel[i], &p.vel[j]],
-                    [&p.angvel[i], &p.angvel[j]],
-                    [p.radius[i], p.radius[j]],
-                    [p.mass[i], p.mass[j]],
-                )
-                .unwrap_or_default();
-            });
+        (&mut self.pair_load, &nl.pairs, &self.pair_beam).into_par_iter().for_each(|(out, &[i, j], &beam)| {
+            if !between_bonded && beam != NO_BEAM && intact[beam as usize] {
+                *out = PairLoad::default();
+                return;
+            }
+            let (i, j) = (i as usize, j as usize);
+            *out = contact::pair_load(
+                &pc.law,
+                [&p.pos[i], &p.pos[j]],
+                [&p.vel[i], &p.vel[j]],
+                [&p.angvel[i], &p.angvel[j]],
+                [p.radius[i], p.radius[j]],
+                [p.mass[i], p.mass[j]],
+            )
+            .unwrap_or_default();
+        });
     }
 
     /// Sums every interaction into each particle's force and torque, in a fixed order.
@@ -398,25 +393,15 @@ impl Simulation {
         let pair = self.neighbors.as_ref().map(|nl| (nl, &self.pair_load));
         let plate_load = &self.plate_load;
         let p = &mut self.particles;
-        (
-            &mut p.force,
-            &mut p.torque,
-            (&p.vel, &p.angvel, &p.mass, &p.inertia),
-        )
-            .into_par_iter()
-            .enumerate()
-            .for_each(|(k, (f, t, (v, w, m, inertia)))| {
+        (&mut p.force, &mut p.torque, (&p.vel, &p.angvel, &p.mass, &p.inertia)).into_par_iter().enumerate().for_each(
+            |(k, (f, t, (v, w, m, inertia)))| {
                 let mut force = Vec3::zeros();
                 let mut torque = Vec3::zeros();
                 if has_beams {
                     for &e in beam_adj.of(k) {
                         let load = &beam_load[(e / 2) as usize];
                         let side = (e % 2) as usize;
-                        force += if side == 0 {
-                            -load.force_j
-                        } else {
-                            load.force_j
-                        };
+                        force += if side == 0 { -load.force_j } else { load.force_j };
                         torque += load.torque[side];
                     }
                 }
@@ -424,11 +409,7 @@ impl Simulation {
                     for &e in &nl.adj[nl.adj_start[k] as usize..nl.adj_start[k + 1] as usize] {
                         let load = &loads[(e / 2) as usize];
                         let side = (e % 2) as usize;
-                        force += if side == 0 {
-                            -load.force_j
-                        } else {
-                            load.force_j
-                        };
+                        force += if side == 0 { -load.force_j } else { load.force_j };
                         torque += load.torque[side];
                     }
                 }
@@ -441,36 +422,39 @@ impl Simulation {
                 }
                 *f = force;
                 *t = torque;
-            });
+            },
+        );
+    }
+
+    fn apply_loads(&mut self) {
+        let p = &mut self.particles;
+        for &(i, f, t) in &self.loads.external {
+            p.force[i as usize] += f;
+            p.torque[i as usize] += t;
+        }
+        // A fixed particle feels no net load, so the integrators never move it.
+        for &i in &self.loads.fixed {
+            p.force[i as usize] = Vec3::zeros();
+            p.torque[i as usize] = Vec3::zeros();
+        }
     }
 
     /// Powers of this evaluation, and the plate record.
     fn sum_powers(&mut self) {
         let mut powers = Powers::default();
         if self.neighbors.is_some() {
-            let [d, f, ..] = block_sum(&self.pair_load, &mut self.scratch, |_, l| {
-                [l.damping_power_w, l.friction_power_w, 0.0, 0.0]
-            });
+            let [d, f, ..] =
+                block_sum(&self.pair_load, &mut self.scratch, |_, l| [l.damping_power_w, l.friction_power_w, 0.0, 0.0]);
             powers.contact_damping_w = d;
             powers.friction_w = f;
         }
         if self.physics.plate.is_some() {
-            let [work, damping, force, touching] =
-                block_sum(&self.plate_load, &mut self.scratch, |_, l| {
-                    [
-                        l.plate_power_w,
-                        l.damping_power_w,
-                        l.force_z_n,
-                        (l.overlap_m > 0.0) as u8 as f64,
-                    ]
-                });
+            let [work, damping, force, touching] = block_sum(&self.plate_load, &mut self.scratch, |_, l| {
+                [l.plate_power_w, l.damping_power_w, l.force_z_n, (l.overlap_m > 0.0) as u8 as f64]
+            });
             powers.plate_w = work;
             powers.plate_damping_w = damping;
-            let max_overlap = self
-                .plate_load
-                .par_iter()
-                .map(|l| l.overlap_m)
-                .reduce(|| 0.0, f64::max);
+            let max_overlap = self.plate_load.par_iter().map(|l| l.overlap_m).reduce(|| 0.0, f64::max);
             let rec = &mut self.plate;
             rec.force_n = force;
             rec.touching_particles = touching as u64;
@@ -484,15 +468,13 @@ impl Simulation {
         if let Some(c) = self.physics.background_damping_per_s {
             let p = &self.particles;
             let [b, ..] = block_sum(&p.vel, &mut self.scratch, |i, v| {
-                [
-                    c * (p.mass[i] * v.norm_squared() + p.inertia[i] * p.angvel[i].norm_squared()),
-                    0.0,
-                    0.0,
-                    0.0,
-                ]
+                [c * (p.mass[i] * v.norm_squared() + p.inertia[i] * p.angvel[i].norm_squared()), 0.0, 0.0, 0.0]
             });
             powers.background_damping_w = b;
         }
+        let p = &self.particles;
+        powers.external_w =
+            self.loads.external.iter().map(|&(i, f, t)| f.dot(&p.vel[i as usize]) + t.dot(&p.angvel[i as usize])).sum();
         self.powers = powers;
     }
 
@@ -522,12 +504,7 @@ impl Simulation {
     pub fn energies(&mut self) -> Energies {
         let p = &self.particles;
         let [kt, kr, ..] = block_sum(&p.mass, &mut self.scratch, |i, m| {
-            [
-                0.5 * m * p.vel[i].norm_squared(),
-                0.5 * p.inertia[i] * p.angvel[i].norm_squared(),
-                0.0,
-                0.0,
-            ]
+            [0.5 * m * p.vel[i].norm_squared(), 0.5 * p.inertia[i] * p.angvel[i].norm_squared(), 0.0, 0.0]
         });
         let mut e = Energies {
             time_s: self.time_s,
@@ -551,12 +528,7 @@ impl Simulation {
                     &b.ref_body[k],
                     b.rest_length[k],
                 );
-                [
-                    beam::strain_energy(&bp.section, &def, b.rest_length[k]),
-                    0.0,
-                    0.0,
-                    0.0,
-                ]
+                [beam::strain_energy(&bp.section, &def, b.rest_length[k]), 0.0, 0.0, 0.0]
             });
             e.beam_elastic_j = u;
         }
@@ -574,10 +546,7 @@ impl Simulation {
                 if overlap <= 0.0 {
                     return [0.0; 4];
                 }
-                let k_h = contact::hertz_prefactor(
-                    pc.law.effective_modulus_pa,
-                    p.radius[i] * p.radius[j] / reach,
-                );
+                let k_h = contact::hertz_prefactor(pc.law.effective_modulus_pa, p.radius[i] * p.radius[j] / reach);
                 [contact::hertz_energy(k_h, overlap), 0.0, 0.0, 0.0]
             });
             e.contact_elastic_j = u;
@@ -603,6 +572,7 @@ impl Simulation {
         }
         let l = &self.ledger;
         e.plate_work_j = l.plate_work.value_j();
+        e.external_work_j = l.external_work.value_j();
         e.contact_damping_dissipated_j = l.contact_damping.value_j();
         e.plate_damping_dissipated_j = l.plate_damping.value_j();
         e.friction_dissipated_j = l.friction.value_j();

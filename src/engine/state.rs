@@ -40,14 +40,7 @@ impl Particles {
     }
 
     /// Adds a sphere of uniform density at rest orientation.
-    pub fn push(
-        &mut self,
-        radius_m: f64,
-        density_kg_per_m3: f64,
-        pos: Vec3,
-        vel: Vec3,
-        angvel: Vec3,
-    ) {
+    pub fn push(&mut self, radius_m: f64, density_kg_per_m3: f64, pos: Vec3, vel: Vec3, angvel: Vec3) {
         let mass = density_kg_per_m3 * 4.0 / 3.0 * std::f64::consts::PI * radius_m.powi(3);
         self.radius.push(radius_m);
         self.mass.push(mass);
@@ -64,10 +57,7 @@ impl Particles {
     /// Recomputes every rotation matrix from the current quaternion (once per step).
     pub fn update_rotations(&mut self) {
         use rayon::prelude::*;
-        self.rot
-            .par_iter_mut()
-            .zip(self.quat.par_iter())
-            .for_each(|(r, q)| *r = super::math::rotation_matrix(q));
+        self.rot.par_iter_mut().zip(self.quat.par_iter()).for_each(|(r, q)| *r = super::math::rotation_matrix(q));
     }
 
     pub fn total_mass(&self) -> f64 {
@@ -127,11 +117,7 @@ impl Beams {
         let l0 = d.norm();
         let x = d / l0;
         // Any unit vector ⊥ x, shared by both ends; pick the lab axis least aligned with x.
-        let helper = if x.x.abs() < 0.9 {
-            Vec3::x()
-        } else {
-            Vec3::y()
-        };
+        let helper = if x.x.abs() < 0.9 { Vec3::x() } else { Vec3::y() };
         let y = (helper - x * x.dot(&helper)).normalize();
         let ri = particles.rot[i].transpose();
         let rj = particles.rot[j].transpose();

@@ -9,7 +9,7 @@ use crate::engine::beam::{BeamSection, weibull_threshold};
 use crate::engine::contact::{ContactLaw, Friction, NormalDamping};
 use crate::engine::guards::critical_time_step;
 use crate::engine::math::Vec3;
-use crate::engine::simulation::{BeamPhysics, PairContactPhysics, Physics, PlatePhysics};
+use crate::engine::simulation::{BeamPhysics, Loads, PairContactPhysics, Physics, PlatePhysics};
 use crate::engine::state::{Beams, Particles};
 use crate::engine::target::PlateMotion;
 
@@ -18,6 +18,7 @@ pub struct BuiltScene {
     pub physics: Physics,
     pub particles: Particles,
     pub beams: Beams,
+    pub loads: Loads,
     /// The critical time step of this state under the scene's integrator \[s].
     pub critical_time_step_s: f64,
 }
@@ -31,9 +32,7 @@ fn lattice_ball(diameter_m: f64, spacing_m: f64) -> (Vec<Vec3>, Vec<[usize; 2]>)
     let side = (2 * n + 1) as usize;
     let mut index = vec![usize::MAX; side * side * side];
     let mut sites = Vec::new();
-    let key = |a: i64, b: i64, c: i64| {
-        (((a + n) as usize * side) + (b + n) as usize) * side + (c + n) as usize
-    };
+    let key = |a: i64, b: i64, c: i64| (((a + n) as usize * side) + (b + n) as usize) * side + (c + n) as usize;
     for a in -n..=n {
         for b in -n..=n {
             for c in -n..=n {
@@ -82,17 +81,19 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
         let lift = scene.target.height_m + scene.particles.gap_m + radius - lowest;
         let v = Vec3::new(0.0, 0.0, -scene.particles.impact_velocity_m_per_s);
         for s in sites {
-            particles.push(
-                radius,
-                m.particle_density_kg_per_m3,
-                s + Vec3::new(0.0, 0.0, lift),
-                v,
-                Vec3::zeros(),
-            );
+            particles.push(radius, m.particle_density_kg_per_m3, s + Vec3::new(0.0, 0.0, lift), v, Vec3::zeros());
         }
         lattice_pairs = pairs;
     }
+    let mut loads = Loads::default();
     for s in &scene.particles.sphere {
+        let index = particles.len() as u32;
+        if s.fixed {
+            loads.fixed.push(index);
+        }
+        if s.force_n != [0.0; 3] || s.torque_n_m != [0.0; 3] {
+            loads.external.push((index, s.force_n.into(), s.torque_n_m.into()));
+        }
         particles.push(
             s.radius_m,
             m.particle_density_kg_per_m3,
@@ -102,33 +103,19 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
         );
     }
     if particles.is_empty() {
-        return Err(SceneErrors::single(SceneError::new(
-            "particles",
-            "no particles",
-            "at least one particle",
-        )));
+        return Err(SceneErrors::single(SceneError::new("particles", "no particles", "at least one particle")));
     }
 
     let f = &scene.failure;
     let mut rng = ChaCha8Rng::seed_from_u64(scene.seed);
     // U in (0, 1]: 1 − U' with U' in [0, 1).
-    let mut draw =
-        |scale: f64| weibull_threshold(scale, f.weibull_shape, 1.0 - rng.random::<f64>());
+    let mut draw = |scale: f64| weibull_threshold(scale, f.weibull_shape, 1.0 - rng.random::<f64>());
     let breakable = scene.interactions.beam_failure;
     let mut beams = Beams::default();
     let mut errors = Vec::new();
-    let explicit = scene.beams.beam.iter().map(|b| {
-        (
-            [b.i as usize, b.j as usize],
-            b.strain_threshold,
-            b.bending_threshold_rad,
-        )
-    });
-    for ([i, j], eps, theta) in lattice_pairs
-        .into_iter()
-        .map(|p| (p, None, None))
-        .chain(explicit)
-    {
+    let explicit =
+        scene.beams.beam.iter().map(|b| ([b.i as usize, b.j as usize], b.strain_threshold, b.bending_threshold_rad));
+    for ([i, j], eps, theta) in lattice_pairs.into_iter().map(|p| (p, None, None)).chain(explicit) {
         if i >= particles.len() || j >= particles.len() {
             errors.push(SceneError::new(
                 "beams.beam",
@@ -163,12 +150,7 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
             ),
         )));
     }
-    Ok(BuiltScene {
-        physics,
-        particles,
-        beams,
-        critical_time_step_s: critical,
-    })
+    Ok(BuiltScene { physics, particles, beams, loads, critical_time_step_s: critical })
 }
 
 /// The engine's physics switches and constants for a scene.
@@ -189,10 +171,8 @@ pub fn physics_of(scene: &Scene) -> Physics {
         HertzPrefactor::AsPrinted => m.particle_youngs_modulus_pa / (1.0 - nu_p * nu_p),
         HertzPrefactor::Standard => m.particle_youngs_modulus_pa / (2.0 * (1.0 - nu_p * nu_p)),
     };
-    let friction = it.friction.then_some(Friction {
-        gamma_t_per_s: ct.gamma_t_per_s,
-        coefficient: ct.friction_coefficient,
-    });
+    let friction =
+        it.friction.then_some(Friction { gamma_t_per_s: ct.gamma_t_per_s, coefficient: ct.friction_coefficient });
     let t = &scene.target;
     let plate = (it.plate_contact && t.kind != TargetKind::None).then(|| {
         let motion = match t.kind {
@@ -202,22 +182,13 @@ pub fn physics_of(scene: &Scene) -> Physics {
                 period_s: t.period_s,
                 phase_rad: t.phase_rad,
             },
-            _ => PlateMotion::Static {
-                height_m: t.height_m,
-            },
+            _ => PlateMotion::Static { height_m: t.height_m },
         };
         // 1/E* = (1−ν_p²)/E_p + (1−ν_w²)/E_w (model.md §4.1); the plate is frictionless.
         let modulus = 1.0
             / ((1.0 - nu_p * nu_p) / m.particle_youngs_modulus_pa
                 + (1.0 - t.poisson_ratio.powi(2)) / t.youngs_modulus_pa);
-        PlatePhysics {
-            motion,
-            law: ContactLaw {
-                effective_modulus_pa: modulus,
-                damping,
-                friction: None,
-            },
-        }
+        PlatePhysics { motion, law: ContactLaw { effective_modulus_pa: modulus, damping, friction: None } }
     });
     Physics {
         time_step_s: scene.integrator.time_step_s,
@@ -233,16 +204,11 @@ pub fn physics_of(scene: &Scene) -> Physics {
             failure: it.beam_failure.then_some(scene.failure.compression),
         }),
         pair_contact: it.particle_contact.then_some(PairContactPhysics {
-            law: ContactLaw {
-                effective_modulus_pa: pair_modulus,
-                damping,
-                friction,
-            },
+            law: ContactLaw { effective_modulus_pa: pair_modulus, damping, friction },
             skin_m: ct.skin_m,
             between_bonded: ct.between_bonded,
         }),
         plate,
-        background_damping_per_s: (it.background_damping_per_s > 0.0)
-            .then_some(it.background_damping_per_s),
+        background_damping_per_s: (it.background_damping_per_s > 0.0).then_some(it.background_damping_per_s),
     }
 }

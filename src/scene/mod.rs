@@ -106,6 +106,15 @@ pub struct Sphere {
     pub velocity_m_per_s: [f64; 3],
     #[serde(default)]
     pub angular_velocity_rad_per_s: [f64; 3],
+    /// Hold this sphere at its initial position and orientation (a clamp).
+    #[serde(default)]
+    pub fixed: bool,
+    /// A constant external force on this sphere \[N].
+    #[serde(default)]
+    pub force_n: [f64; 3],
+    /// A constant external torque on this sphere \[N·m].
+    #[serde(default)]
+    pub torque_n_m: [f64; 3],
 }
 
 /// Which beams join the particles.
@@ -218,9 +227,7 @@ pub struct Contact {
 impl Default for Contact {
     fn default() -> Self {
         Self {
-            damping: DampingSpec::Rate {
-                gamma_n_per_s: 0.25,
-            },
+            damping: DampingSpec::Rate { gamma_n_per_s: 0.25 },
             friction_coefficient: 1.0,
             gamma_t_per_s: 0.05,
             skin_m: 50e-6,
@@ -305,11 +312,7 @@ pub struct Integrator {
 
 impl Default for Integrator {
     fn default() -> Self {
-        Self {
-            scheme: Scheme::Gear6,
-            time_step_s: 3e-9,
-            gear_c0: GearC0::ThreeSixteenths,
-        }
+        Self { scheme: Scheme::Gear6, time_step_s: 3e-9, gear_c0: GearC0::ThreeSixteenths }
     }
 }
 
@@ -326,11 +329,7 @@ pub struct End {
 impl Default for End {
     fn default() -> Self {
         // [C08] stops once no beam has broken for 50 µs.
-        Self {
-            time_s: None,
-            quiet_time_s: 50e-6,
-            max_time_s: 400e-6,
-        }
+        Self { time_s: None, quiet_time_s: 50e-6, max_time_s: 400e-6 }
     }
 }
 
@@ -345,10 +344,7 @@ pub struct Output {
 
 impl Default for Output {
     fn default() -> Self {
-        Self {
-            energy_interval_steps: 100,
-            final_state: true,
-        }
+        Self { energy_interval_steps: 100, final_state: true }
     }
 }
 
@@ -362,11 +358,7 @@ impl Scene {
     pub fn load(path: &Path) -> Result<Self, SceneErrors> {
         let origin = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| {
-            SceneErrors::single(SceneError::new(
-                "(file)",
-                origin.clone(),
-                format!("a readable file ({e})"),
-            ))
+            SceneErrors::single(SceneError::new("(file)", origin.clone(), format!("a readable file ({e})")))
         })?;
         Self::from_toml(&text, &origin)
     }

@@ -11,41 +11,22 @@ pub struct SceneError {
 }
 
 impl SceneError {
-    pub fn new(
-        field: impl Into<String>,
-        value: impl Into<String>,
-        allowed: impl Into<String>,
-    ) -> Self {
-        Self {
-            field: field.into(),
-            value: value.into(),
-            allowed: allowed.into(),
-        }
+    pub fn new(field: impl Into<String>, value: impl Into<String>, allowed: impl Into<String>) -> Self {
+        Self { field: field.into(), value: value.into(), allowed: allowed.into() }
     }
 
     /// A TOML syntax or type error, with the line and column the parser reports.
     pub fn parse(origin: &str, e: &toml::de::Error) -> Self {
         let message = e.message().to_string();
-        let location = e
-            .span()
-            .map(|s| format!(" at byte {}", s.start))
-            .unwrap_or_default();
+        let location = e.span().map(|s| format!(" at byte {}", s.start)).unwrap_or_default();
         // toml's Display carries the line, column and a caret excerpt.
-        Self::new(
-            format!("{origin}{location}"),
-            message,
-            format!("valid scene TOML:\n{e}"),
-        )
+        Self::new(format!("{origin}{location}"), message, format!("valid scene TOML:\n{e}"))
     }
 }
 
 impl std::fmt::Display for SceneError {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "{} = {}: expected {}",
-            self.field, self.value, self.allowed
-        )
+        write!(f, "{} = {}: expected {}", self.field, self.value, self.allowed)
     }
 }
 
@@ -86,29 +67,22 @@ struct Checker(Vec<SceneError>);
 impl Checker {
     fn positive(&mut self, field: &str, v: f64) {
         if !(v.is_finite() && v > 0.0) {
-            self.0
-                .push(SceneError::new(field, v.to_string(), "a finite number > 0"));
+            self.0.push(SceneError::new(field, v.to_string(), "a finite number > 0"));
         }
     }
     fn non_negative(&mut self, field: &str, v: f64) {
         if !(v.is_finite() && v >= 0.0) {
-            self.0
-                .push(SceneError::new(field, v.to_string(), "a finite number ≥ 0"));
+            self.0.push(SceneError::new(field, v.to_string(), "a finite number ≥ 0"));
         }
     }
     fn finite(&mut self, field: &str, v: &[f64]) {
         if !v.iter().all(|x| x.is_finite()) {
-            self.0
-                .push(SceneError::new(field, format!("{v:?}"), "finite numbers"));
+            self.0.push(SceneError::new(field, format!("{v:?}"), "finite numbers"));
         }
     }
     fn poisson(&mut self, field: &str, v: f64) {
         if !(v.is_finite() && v > -1.0 && v < 0.5) {
-            self.0.push(SceneError::new(
-                field,
-                v.to_string(),
-                "a Poisson ratio in (−1, 0.5)",
-            ));
+            self.0.push(SceneError::new(field, v.to_string(), "a Poisson ratio in (−1, 0.5)"));
         }
     }
 }
@@ -135,23 +109,23 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
                 format!("less than the ball diameter {} m", lb.diameter_m),
             ));
         }
-        c.non_negative(
-            "particles.impact_velocity_m_per_s",
-            ps.impact_velocity_m_per_s,
-        );
+        c.non_negative("particles.impact_velocity_m_per_s", ps.impact_velocity_m_per_s);
         c.non_negative("particles.gap_m", ps.gap_m);
     }
     for (k, s) in ps.sphere.iter().enumerate() {
         c.positive(&format!("particles.sphere[{k}].radius_m"), s.radius_m);
         c.finite(&format!("particles.sphere[{k}].position_m"), &s.position_m);
-        c.finite(
-            &format!("particles.sphere[{k}].velocity_m_per_s"),
-            &s.velocity_m_per_s,
-        );
-        c.finite(
-            &format!("particles.sphere[{k}].angular_velocity_rad_per_s"),
-            &s.angular_velocity_rad_per_s,
-        );
+        c.finite(&format!("particles.sphere[{k}].velocity_m_per_s"), &s.velocity_m_per_s);
+        c.finite(&format!("particles.sphere[{k}].angular_velocity_rad_per_s"), &s.angular_velocity_rad_per_s);
+        c.finite(&format!("particles.sphere[{k}].force_n"), &s.force_n);
+        c.finite(&format!("particles.sphere[{k}].torque_n_m"), &s.torque_n_m);
+        if s.fixed && (s.velocity_m_per_s != [0.0; 3] || s.angular_velocity_rad_per_s != [0.0; 3]) {
+            c.0.push(SceneError::new(
+                format!("particles.sphere[{k}].fixed"),
+                "true with a non-zero velocity",
+                "a fixed sphere at rest",
+            ));
+        }
     }
     let n_explicit = ps.sphere.len() as u32;
     let mut seen = std::collections::HashSet::new();
@@ -189,14 +163,8 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         }
     }
     let m = &scene.material;
-    c.positive(
-        "material.particle_density_kg_per_m3",
-        m.particle_density_kg_per_m3,
-    );
-    c.positive(
-        "material.particle_youngs_modulus_pa",
-        m.particle_youngs_modulus_pa,
-    );
+    c.positive("material.particle_density_kg_per_m3", m.particle_density_kg_per_m3);
+    c.positive("material.particle_youngs_modulus_pa", m.particle_youngs_modulus_pa);
     c.poisson("material.particle_poisson_ratio", m.particle_poisson_ratio);
     c.positive("material.beam_youngs_modulus_pa", m.beam_youngs_modulus_pa);
     c.positive("material.beam_shear_modulus_pa", m.beam_shear_modulus_pa);
@@ -208,9 +176,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     c.positive("failure.weibull_shape", f.weibull_shape);
     let ct = &scene.contact;
     match ct.damping {
-        super::DampingSpec::Rate { gamma_n_per_s } => {
-            c.non_negative("contact.damping.gamma_n_per_s", gamma_n_per_s)
-        }
+        super::DampingSpec::Rate { gamma_n_per_s } => c.non_negative("contact.damping.gamma_n_per_s", gamma_n_per_s),
         super::DampingSpec::Ratio { ratio } => c.non_negative("contact.damping.ratio", ratio),
     }
     c.non_negative("contact.friction_coefficient", ct.friction_coefficient);
@@ -227,25 +193,16 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         c.positive("target.period_s", t.period_s);
         c.finite("target.phase_rad", &[t.phase_rad]);
     }
-    c.non_negative(
-        "interactions.background_damping_per_s",
-        scene.interactions.background_damping_per_s,
-    );
+    c.non_negative("interactions.background_damping_per_s", scene.interactions.background_damping_per_s);
     c.positive("integrator.time_step_s", scene.integrator.time_step_s);
     let e = &scene.end;
     if let Some(time) = e.time_s {
         c.positive("end.time_s", time);
-        if time.is_finite()
-            && scene.integrator.time_step_s > 0.0
-            && time < scene.integrator.time_step_s
-        {
+        if time.is_finite() && scene.integrator.time_step_s > 0.0 && time < scene.integrator.time_step_s {
             c.0.push(SceneError::new(
                 "end.time_s",
                 time.to_string(),
-                format!(
-                    "at least one time step ({} s)",
-                    scene.integrator.time_step_s
-                ),
+                format!("at least one time step ({} s)", scene.integrator.time_step_s),
             ));
         }
     } else {
@@ -253,15 +210,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         c.positive("end.max_time_s", e.max_time_s);
     }
     if scene.output.energy_interval_steps == 0 {
-        c.0.push(SceneError::new(
-            "output.energy_interval_steps",
-            "0",
-            "an integer ≥ 1",
-        ));
+        c.0.push(SceneError::new("output.energy_interval_steps", "0", "an integer ≥ 1"));
     }
-    if c.0.is_empty() {
-        Ok(())
-    } else {
-        Err(SceneErrors(c.0))
-    }
+    if c.0.is_empty() { Ok(()) } else { Err(SceneErrors(c.0)) }
 }

@@ -62,14 +62,7 @@ impl Gear6 {
     pub fn new(p: &Particles, dt: f64, c0: GearC0) -> Self {
         let h2 = 0.5 * dt * dt;
         let translation = (0..p.len())
-            .map(|i| {
-                [
-                    p.force[i] * (h2 / p.mass[i]),
-                    Vec3::zeros(),
-                    Vec3::zeros(),
-                    Vec3::zeros(),
-                ]
-            })
+            .map(|i| [p.force[i] * (h2 / p.mass[i]), Vec3::zeros(), Vec3::zeros(), Vec3::zeros()])
             .collect();
         let rotation = (0..p.len())
             .map(|i| {
@@ -80,70 +73,44 @@ impl Gear6 {
                 [q_dot * dt, q_ddot * h2, z, z, z]
             })
             .collect();
-        Self {
-            coeff: [
-                c0.value(),
-                251.0 / 360.0,
-                1.0,
-                11.0 / 18.0,
-                1.0 / 6.0,
-                1.0 / 60.0,
-            ],
-            translation,
-            rotation,
-        }
+        Self { coeff: [c0.value(), 251.0 / 360.0, 1.0, 11.0 / 18.0, 1.0 / 6.0, 1.0 / 60.0], translation, rotation }
     }
 
     pub fn predict(&mut self, p: &mut Particles, dt: f64) {
         let inv_dt = 1.0 / dt;
-        (&mut p.pos, &mut p.vel, &mut self.translation)
-            .into_par_iter()
-            .for_each(|(x, v, hist)| {
-                let mut r = [*x, *v * dt, hist[0], hist[1], hist[2], hist[3]];
-                taylor(&mut r);
-                *x = r[0];
-                *v = r[1] * inv_dt;
-                hist.copy_from_slice(&r[2..]);
-            });
-        (&mut p.quat, &mut p.angvel, &mut p.rot, &mut self.rotation)
-            .into_par_iter()
-            .for_each(|(q, w, rot, hist)| {
-                let mut r = [*q, hist[0], hist[1], hist[2], hist[3], hist[4]];
-                taylor(&mut r);
-                *q = r[0];
-                hist.copy_from_slice(&r[1..]);
-                *w = lab_angular_velocity(q, &(hist[0] * inv_dt));
-                *rot = crate::engine::math::rotation_matrix(q);
-            });
+        (&mut p.pos, &mut p.vel, &mut self.translation).into_par_iter().for_each(|(x, v, hist)| {
+            let mut r = [*x, *v * dt, hist[0], hist[1], hist[2], hist[3]];
+            taylor(&mut r);
+            *x = r[0];
+            *v = r[1] * inv_dt;
+            hist.copy_from_slice(&r[2..]);
+        });
+        (&mut p.quat, &mut p.angvel, &mut p.rot, &mut self.rotation).into_par_iter().for_each(|(q, w, rot, hist)| {
+            let mut r = [*q, hist[0], hist[1], hist[2], hist[3], hist[4]];
+            taylor(&mut r);
+            *q = r[0];
+            hist.copy_from_slice(&r[1..]);
+            *w = lab_angular_velocity(q, &(hist[0] * inv_dt));
+            *rot = crate::engine::math::rotation_matrix(q);
+        });
     }
 
     pub fn correct(&mut self, p: &mut Particles, dt: f64) {
         let c = self.coeff;
         let h2 = 0.5 * dt * dt;
         let inv_dt = 1.0 / dt;
-        (
-            &mut p.pos,
-            &mut p.vel,
-            &mut self.translation,
-            (&p.force, &p.mass),
-        )
-            .into_par_iter()
-            .for_each(|(x, v, hist, (f, m))| {
+        (&mut p.pos, &mut p.vel, &mut self.translation, (&p.force, &p.mass)).into_par_iter().for_each(
+            |(x, v, hist, (f, m))| {
                 let delta = f * (h2 / m) - hist[0];
                 *x += delta * c[0];
                 *v += delta * (c[1] * inv_dt);
                 for k in 0..4 {
                     hist[k] += delta * c[k + 2];
                 }
-            });
-        (
-            &mut p.quat,
-            &mut p.angvel,
-            &mut self.rotation,
-            (&p.torque, &p.inertia),
-        )
-            .into_par_iter()
-            .for_each(|(q, w, hist, (t, inertia))| {
+            },
+        );
+        (&mut p.quat, &mut p.angvel, &mut self.rotation, (&p.torque, &p.inertia)).into_par_iter().for_each(
+            |(q, w, hist, (t, inertia))| {
                 let q_dot = hist[0] * inv_dt;
                 let q_ddot = quat_second_derivative(q, &q_dot, &(t / *inertia));
                 let delta = q_ddot * h2 - hist[1];
@@ -156,6 +123,7 @@ impl Gear6 {
                 let radial = q.coords.dot(&hist[0].coords);
                 hist[0] -= *q * radial;
                 *w = lab_angular_velocity(q, &(hist[0] * inv_dt));
-            });
+            },
+        );
     }
 }

@@ -15,42 +15,27 @@ pub struct Verlet {
 impl Verlet {
     /// Starts from the forces evaluated on the initial state.
     pub fn new(p: &Particles) -> Self {
-        Self {
-            acc: (0..p.len())
-                .map(|i| [p.force[i] / p.mass[i], p.torque[i] / p.inertia[i]])
-                .collect(),
-        }
+        Self { acc: (0..p.len()).map(|i| [p.force[i] / p.mass[i], p.torque[i] / p.inertia[i]]).collect() }
     }
 
     /// Half kick with the old accelerations, then a full drift.
     pub fn drift(&mut self, p: &mut Particles, dt: f64) {
         let h = 0.5 * dt;
-        (
-            &mut p.pos,
-            &mut p.vel,
-            &mut p.quat,
-            (&mut p.angvel, &mut p.rot),
-            &self.acc,
-        )
-            .into_par_iter()
-            .for_each(|(x, v, q, (w, rot), a)| {
+        (&mut p.pos, &mut p.vel, &mut p.quat, (&mut p.angvel, &mut p.rot), &self.acc).into_par_iter().for_each(
+            |(x, v, q, (w, rot), a)| {
                 *v += a[0] * h;
                 *x += *v * dt;
                 *w += a[1] * h;
                 *q = (quat_from_rotation_vector(&(*w * dt)) * *q).normalize();
                 *rot = rotation_matrix(q);
-            });
+            },
+        );
     }
 
     /// Half kick with the new forces.
     pub fn kick(&mut self, p: &mut Particles, dt: f64) {
         let h = 0.5 * dt;
-        (
-            &mut p.vel,
-            &mut p.angvel,
-            &mut self.acc,
-            (&p.force, &p.torque, &p.mass, &p.inertia),
-        )
+        (&mut p.vel, &mut p.angvel, &mut self.acc, (&p.force, &p.torque, &p.mass, &p.inertia))
             .into_par_iter()
             .for_each(|(v, w, a, (f, t, m, inertia))| {
                 *a = [f / *m, t / *inertia];
