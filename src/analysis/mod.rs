@@ -1,1 +1,11 @@
 //! Analysis stages (fragment clustering, mass distributions, damage, energy).
+//!
+//! Inputs are plain slices in SI units (kg, m, s); the impact axis is z with the plate below and
+//! its normal +z. Definitions follow `model.md` §8.
+
+pub mod error;
+pub mod fragments;
+mod lm;
+pub mod moments;
+
+pub use error::{AnalysisError, Result};

@@ -1,0 +1,197 @@
+//! A compact Levenberg–Marquardt least-squares solver over nalgebra, for the few-parameter fits
+//! of the analysis (Åström FMD, Weibull Q3). See docs/decisions-analysis.md for why this is not
+//! the `levenberg-marquardt` crate (its newest release pulls a second nalgebra).
+//!
+//! Minimises χ² = Σ r_k(x)² with Marquardt's diagonal scaling, (JᵀJ + λ diag JᵀJ) δ = −Jᵀr, so the
+//! step does not depend on the units of each parameter. Parameters can be held fixed, and a
+//! validity predicate rejects steps that leave the domain (treated like a χ² increase). The
+//! covariance returned is (JᵀJ)⁻¹ at the minimum over the free parameters, i.e. unscaled: the
+//! caller decides whether the residuals carry absolute errors or must be scaled by χ²/ν.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::error::{Result, bail};
+
+pub(crate) struct LmResult {
+    pub x: Vec<f64>,
+    pub chi2: f64,
+    /// Full n_par × n_par covariance; rows and columns of fixed parameters are zero.
+    pub covariance: DMatrix<f64>,
+    pub iterations: usize,
+}
+
+/// `eval(x, r, j)` fills the residuals `r` (length n_res) and the Jacobian `j` (n_res × n_par,
+/// ∂r_k/∂x_i) at `x`, and returns false if the model cannot be evaluated there.
+pub(crate) fn minimize(
+    n_res: usize,
+    x0: &[f64],
+    free: &[bool],
+    mut eval: impl FnMut(&[f64], &mut DVector<f64>, &mut DMatrix<f64>) -> bool,
+    valid: impl Fn(&[f64]) -> bool,
+    max_iter: usize,
+) -> Result<LmResult> {
+    let n_par = x0.len();
+    let idx: Vec<usize> = (0..n_par).filter(|&i| free[i]).collect();
+    let nf = idx.len();
+    if nf == 0 {
+        bail!("fit: no free parameters");
+    }
+    if n_res <= nf {
+        bail!("fit: {n_res} data points for {nf} free parameters");
+    }
+    if !valid(x0) {
+        bail!("fit: starting point {x0:?} is outside the parameter domain");
+    }
+    let mut x = x0.to_vec();
+    let mut r = DVector::zeros(n_res);
+    let mut j = DMatrix::zeros(n_res, n_par);
+    if !eval(&x, &mut r, &mut j) || !r.iter().all(|v| v.is_finite()) {
+        bail!("fit: model cannot be evaluated at the starting point {x0:?}");
+    }
+    let mut chi2 = r.norm_squared();
+    let mut x_try = x.clone();
+    let mut r_try = DVector::zeros(n_res);
+    let mut j_try = DMatrix::zeros(n_res, n_par);
+    let mut lambda = 1e-3;
+    let mut iterations = 0;
+    let free_cols = |j: &DMatrix<f64>| DMatrix::from_fn(n_res, nf, |k, c| j[(k, idx[c])]);
+
+    'outer: while iterations < max_iter {
+        iterations += 1;
+        let jf = free_cols(&j);
+        let a = jf.transpose() * &jf;
+        let g = jf.transpose() * &r;
+        let dmax = a.diagonal().max();
+        loop {
+            let mut m = a.clone();
+            for c in 0..nf {
+                m[(c, c)] += lambda * a[(c, c)].max(1e-12 * dmax);
+            }
+            let Some(ch) = m.cholesky() else {
+                lambda *= 10.0;
+                if lambda > 1e16 {
+                    break 'outer;
+                }
+                continue;
+            };
+            let delta = ch.solve(&(-&g));
+            x_try.copy_from_slice(&x);
+            for (c, &i) in idx.iter().enumerate() {
+                x_try[i] += delta[c];
+            }
+            let ok = valid(&x_try)
+                && eval(&x_try, &mut r_try, &mut j_try)
+                && r_try.iter().all(|v| v.is_finite());
+            let chi2_try = if ok {
+                r_try.norm_squared()
+            } else {
+                f64::INFINITY
+            };
+            if chi2_try <= chi2 {
+                let small_step = idx
+                    .iter()
+                    .enumerate()
+                    .all(|(c, &i)| delta[c].abs() <= 1e-10 * (x[i].abs() + 1e-10));
+                let small_gain = chi2 - chi2_try <= 1e-12 * chi2 + 1e-300;
+                std::mem::swap(&mut x, &mut x_try);
+                std::mem::swap(&mut r, &mut r_try);
+                std::mem::swap(&mut j, &mut j_try);
+                chi2 = chi2_try;
+                lambda = (lambda * 0.1).max(1e-12);
+                if small_step || small_gain {
+                    break 'outer;
+                }
+                break;
+            }
+            lambda *= 10.0;
+            if lambda > 1e16 {
+                // No downhill step even at gradient-descent lengths: at the minimum to round-off.
+                break 'outer;
+            }
+        }
+    }
+
+    let jf = free_cols(&j);
+    let Some(ch) = (jf.transpose() * &jf).cholesky() else {
+        bail!(
+            "fit: singular normal matrix at the minimum (parameters not identifiable from these data)"
+        );
+    };
+    let cf = ch.inverse();
+    let mut covariance = DMatrix::zeros(n_par, n_par);
+    for (a, &ia) in idx.iter().enumerate() {
+        for (b, &ib) in idx.iter().enumerate() {
+            covariance[(ia, ib)] = cf[(a, b)];
+        }
+    }
+    Ok(LmResult {
+        x,
+        chi2,
+        covariance,
+        iterations,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn straight_line_matches_the_closed_form() {
+        // y = 2 + 3x at x = 0..4 with residual offsets +1, −1, 0, −1, +1 (sum 0, Σ x·e = 0), so the
+        // least-squares line is exactly y = 2 + 3x; (JᵀJ)⁻¹ for the design [1, x] is
+        // [[Σx², −Σx], [−Σx, n]]/(nΣx² − (Σx)²) = [[30, −10], [−10, 5]]/50.
+        // Linear problem: LM lands on it to round-off, so 1e-9.
+        let xs = [0.0, 1.0, 2.0, 3.0, 4.0];
+        let e = [1.0, -1.0, 0.0, -1.0, 1.0];
+        let res = minimize(
+            5,
+            &[0.0, 0.0],
+            &[true, true],
+            |p, r, j| {
+                for k in 0..5 {
+                    r[k] = p[0] + p[1] * xs[k] - (2.0 + 3.0 * xs[k] + e[k]);
+                    j[(k, 0)] = 1.0;
+                    j[(k, 1)] = xs[k];
+                }
+                true
+            },
+            |_| true,
+            100,
+        )
+        .unwrap();
+        assert!((res.x[0] - 2.0).abs() < 1e-9 && (res.x[1] - 3.0).abs() < 1e-9);
+        assert!((res.chi2 - 4.0).abs() < 1e-9);
+        assert!((res.covariance[(0, 0)] - 0.6).abs() < 1e-9);
+        assert!((res.covariance[(0, 1)] + 0.2).abs() < 1e-9);
+        assert!((res.covariance[(1, 1)] - 0.1).abs() < 1e-9);
+    }
+
+    #[test]
+    fn exponential_decay_with_a_fixed_parameter() {
+        // y = a·exp(−x/b), a fixed at its true 2, b free from start 3 (truth 0.5); exact data, so
+        // b must come back to 1e-8, and the fixed a must not move at all.
+        let xs: Vec<f64> = (0..20).map(|k| k as f64 * 0.1).collect();
+        let res = minimize(
+            20,
+            &[2.0, 3.0],
+            &[false, true],
+            |p, r, j| {
+                for (k, &x) in xs.iter().enumerate() {
+                    let f = p[0] * (-x / p[1]).exp();
+                    r[k] = f - 2.0 * (-x / 0.5).exp();
+                    j[(k, 0)] = f / p[0];
+                    j[(k, 1)] = f * x / (p[1] * p[1]);
+                }
+                true
+            },
+            |p| p[1] > 0.0,
+            200,
+        )
+        .unwrap();
+        assert_eq!(res.x[0], 2.0);
+        assert!((res.x[1] - 0.5).abs() < 1e-8, "b = {}", res.x[1]);
+        assert_eq!(res.covariance[(0, 0)], 0.0);
+        assert!(minimize(1, &[1.0], &[true], |_, _, _| true, |_| true, 5).is_err());
+    }
+}
