@@ -6,6 +6,7 @@
 pub mod error;
 pub mod fragments;
 mod lm;
+pub mod mass_distribution;
 pub mod moments;
 
 pub use error::{AnalysisError, Result};
