@@ -3,6 +3,7 @@
 //! Inputs are plain slices in SI units (kg, m, s); the impact axis is z with the plate below and
 //! its normal +z. Definitions follow `model.md` §8.
 
+pub mod damage;
 pub mod error;
 pub mod fragments;
 mod lm;
