@@ -84,7 +84,7 @@ impl AzimuthalCorrelation {
         axis_xy_m: [f64; 2],
         min_radius_m: f64,
     ) -> Result<()> {
-        if !(min_radius_m >= 0.0) || !axis_xy_m.iter().all(|v| v.is_finite()) {
+        if min_radius_m.is_nan() || min_radius_m < 0.0 || !axis_xy_m.iter().all(|v| v.is_finite()) {
             bail!("AzimuthalCorrelation::add: need finite axis and min_radius_m ≥ 0");
         }
         self.phi.clear();
@@ -93,7 +93,8 @@ impl AzimuthalCorrelation {
             if !(dx.is_finite() && dy.is_finite()) {
                 bail!("AzimuthalCorrelation::add: non-finite point {p:?}");
             }
-            if dx.hypot(dy) > min_radius_m || (min_radius_m == 0.0 && (dx, dy) != (0.0, 0.0)) {
+            // Strictly beyond the radius, so a point exactly on the axis is skipped even at 0.
+            if dx.hypot(dy) > min_radius_m {
                 self.phi.push(dy.atan2(dx).rem_euclid(TAU));
             }
         }
@@ -172,9 +173,9 @@ fn pairs_closer_than(phi: &[f64], theta: f64) -> u64 {
     let at = |k: usize| if k < n { phi[k] } else { phi[k - n] + TAU };
     let mut total = 0u64;
     let mut end = 1; // first position not within θ of i (exclusive), never behind i + 1
-    for i in 0..n {
+    for (i, &phi_i) in phi.iter().enumerate() {
         end = end.max(i + 1);
-        while end < i + n && at(end) - phi[i] < theta {
+        while end < i + n && at(end) - phi_i < theta {
             end += 1;
         }
         total += (end - i - 1) as u64;
@@ -297,11 +298,8 @@ pub struct DamageMap {
 
 impl DamageMap {
     pub fn new(r_max_m: f64, h_min_m: f64, h_max_m: f64, n_r: usize, n_h: usize) -> Result<Self> {
-        if !(r_max_m > 0.0 && r_max_m.is_finite() && h_max_m > h_min_m && h_min_m.is_finite())
-            || !h_max_m.is_finite()
-            || n_r == 0
-            || n_h == 0
-        {
+        let finite = r_max_m.is_finite() && h_min_m.is_finite() && h_max_m.is_finite();
+        if !(finite && r_max_m > 0.0 && h_max_m > h_min_m) || n_r == 0 || n_h == 0 {
             bail!(
                 "DamageMap::new: need r_max > 0, h_min < h_max (finite), n_r, n_h > 0; got {r_max_m}, {h_min_m}, {h_max_m}, {n_r}, {n_h}"
             );

@@ -370,6 +370,49 @@ pub fn fragment_stats(
         .collect())
 }
 
+/// Particles of each fragment, CSR: the members of fragment f are
+/// `particles[start[f]..start[f + 1]]`, in ascending particle index.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct FragmentMembers {
+    pub start: Vec<u32>,
+    pub particles: Vec<u32>,
+}
+
+impl FragmentMembers {
+    /// The particles of fragment `f` (empty for an id past the end).
+    pub fn of(&self, f: usize) -> &[u32] {
+        if f + 1 >= self.start.len() {
+            return &[];
+        }
+        &self.particles[self.start[f] as usize..self.start[f + 1] as usize]
+    }
+}
+
+/// Groups particles by fragment id (counting sort, O(n)). `n_fragments` must exceed every label;
+/// pass [`FragmentTracker::n_fragments`] or the k of [`label_components`].
+pub fn fragment_members(labels: &[u32], n_fragments: usize) -> Result<FragmentMembers> {
+    if let Some(p) = labels.iter().position(|&f| f as usize >= n_fragments) {
+        bail!(
+            "fragment_members: particle {p} has label {} ≥ {n_fragments}",
+            labels[p]
+        );
+    }
+    let mut start = vec![0u32; n_fragments + 1];
+    for &f in labels {
+        start[f as usize + 1] += 1;
+    }
+    for f in 0..n_fragments {
+        start[f + 1] += start[f];
+    }
+    let mut fill = start.clone();
+    let mut particles = vec![0u32; labels.len()];
+    for (p, &f) in labels.iter().enumerate() {
+        particles[fill[f as usize] as usize] = p as u32;
+        fill[f as usize] += 1;
+    }
+    Ok(FragmentMembers { start, particles })
+}
+
 /// From-scratch labelling of the intact-beam graph by breadth-first search. Returns the fragment
 /// id of each particle (0..k in order of each component's lowest particle index) and k.
 pub fn label_components(
@@ -497,7 +540,7 @@ mod tests {
     /// and from the tracker's incremental search).
     fn reference_partition(n: usize, ends: &[[u32; 2]], intact: &[bool]) -> Vec<u32> {
         let mut parent: Vec<usize> = (0..n).collect();
-        fn root(p: &mut Vec<usize>, mut x: usize) -> usize {
+        fn root(p: &mut [usize], mut x: usize) -> usize {
             while p[x] != x {
                 x = p[x];
             }
@@ -536,6 +579,12 @@ mod tests {
         let s = t.break_beam(3, 3e-6).unwrap().unwrap();
         assert_eq!((s.child_particles, s.child_mass_kg), (1, 5.0));
         assert_eq!(t.labels(), &[1, 1, 0, 0, 2]);
+        let members = fragment_members(t.labels(), t.n_fragments()).unwrap();
+        assert_eq!(
+            (members.of(0), members.of(1), members.of(2), members.of(3)),
+            (&[2, 3][..], &[0, 1][..], &[4][..], &[][..])
+        );
+        assert!(fragment_members(t.labels(), 2).is_err());
         // Double break and bad index are errors, not panics.
         assert!(t.break_beam(3, 0.0).is_err());
         assert!(t.break_beam(9, 0.0).is_err());

@@ -313,9 +313,8 @@ pub fn fit_astrom(
         tau: fix_tau.unwrap_or(start.tau),
         ..*start
     };
-    if !(p0.amplitude > 0.0 && p0.m0 > 0.0 && p0.m1 > 0.0 && (0.0..=1.0).contains(&p0.beta))
-        || !p0.tau.is_finite()
-    {
+    let p0_ok = p0.amplitude > 0.0 && p0.m0 > 0.0 && p0.m1 > 0.0 && p0.tau.is_finite();
+    if !(p0_ok && (0.0..=1.0).contains(&p0.beta)) {
         bail!("fit_astrom: start {p0:?} needs A, m̄0, m̄1 > 0, β in [0, 1], finite τ");
     }
     let used: Vec<usize> = (0..n)
@@ -327,7 +326,10 @@ pub fn fit_astrom(
     {
         bail!("fit_astrom: bin edges must be positive and increasing");
     }
-    if used.iter().any(|&k| !(density.counts[k] >= 0.0)) {
+    if used
+        .iter()
+        .any(|&k| density.counts[k].is_nan() || density.counts[k] < 0.0)
+    {
         bail!("fit_astrom: negative or NaN count");
     }
     let nu = used.len();
@@ -539,7 +541,8 @@ pub fn fit_weibull_q3(s: &[f64], q3: &[f64], s_min: f64) -> Result<WeibullFit> {
     );
     let sxx: f64 = lin.iter().map(|p| (p.0 - mx).powi(2)).sum();
     let sxy: f64 = lin.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
-    if !(sxx > 0.0) || !(sxy > 0.0) {
+    // Both are finite here (finite inputs), so plain comparisons suffice.
+    if sxx <= 0.0 || sxy <= 0.0 {
         bail!("fit_weibull_q3: Q3 does not increase with s over the fitted points");
     }
     let k0 = sxy / sxx;
