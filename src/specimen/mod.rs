@@ -13,6 +13,7 @@
 pub mod delaunay;
 pub mod error;
 pub mod lattice;
+pub mod quality;
 pub mod stats;
 pub mod thresholds;
 pub mod transform;
