@@ -12,6 +12,7 @@
 
 pub mod delaunay;
 pub mod error;
+pub mod file;
 pub mod lattice;
 pub mod quality;
 pub mod stats;
