@@ -429,4 +429,37 @@ mod tests {
             );
         }
     }
+
+    /// Poisson points: the mean Delaunay degree of an interior vertex is 2 + 48π²/35 = 15.535
+    /// (Miles 1970). 8000 uniform points in a unit cube; vertices more than 0.2 from every face
+    /// (0.6³·8000 ≈ 1700, beyond the reach of hull effects at spacing ≈ 0.05) have degree sd ≈ 3.4,
+    /// so the mean's se ≈ 0.08; 0.4 allows for 5 se.
+    #[test]
+    fn poisson_points_have_the_miles_mean_degree() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
+        let pts: Vec<[f64; 3]> = (0..8000)
+            .map(|_| [rng.random(), rng.random(), rng.random()])
+            .collect();
+        let t = delaunay(&pts, 0).unwrap();
+        assert_eq!(t.lift_jitter, 1e-10, "random input needs no escalation");
+        let mut deg = vec![0usize; pts.len()];
+        for &[i, j] in &t.edges {
+            deg[i as usize] += 1;
+            deg[j as usize] += 1;
+        }
+        let inner: Vec<usize> = (0..pts.len())
+            .filter(|&k| pts[k].iter().all(|&c| c > 0.2 && c < 0.8))
+            .collect();
+        let mean = inner.iter().map(|&k| deg[k] as f64).sum::<f64>() / inner.len() as f64;
+        let miles = 2.0 + 48.0 * std::f64::consts::PI.powi(2) / 35.0;
+        assert!(
+            (mean - miles).abs() < 0.4,
+            "mean degree {mean} vs {miles} over {} vertices",
+            inner.len()
+        );
+        let hull = convex_hull_volume_m3(&pts).unwrap();
+        let sum: f64 = volumes(&t, &pts).iter().sum();
+        assert!((sum - hull).abs() <= 1e-9 * hull);
+    }
 }
