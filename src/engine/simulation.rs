@@ -204,9 +204,69 @@ impl Simulation {
         sim.evaluate_forces();
         let dt = physics.time_step_s;
         sim.integrator = Integrator::new(physics.scheme, physics.gear_c0, &sim.particles, dt);
+        if physics.scheme == Scheme::Gear6 {
+            // Gear's higher derivatives are not known at t = 0; starting them at zero costs a
+            // one-off error of order Δt³ (model.md §6.1). Central differences of the forces at
+            // t = ±Δt/2 give the third and fourth derivatives instead.
+            let s = 0.5 * dt;
+            let plus = sim.probe_forces(s);
+            let minus = sim.probe_forces(-s);
+            if let Integrator::Gear6(gear) = &mut sim.integrator {
+                gear.start_higher_derivatives(&sim.particles, dt, s, &plus, &minus);
+            }
+        }
         let q = sim.integrator.quadrature();
         sim.ledger.start(q, &sim.powers, dt);
         sim
+    }
+
+    /// Forces and torques at the state extrapolated by a time `shift` along its velocity and
+    /// acceleration (second order), with no side effect on the run: what the Gear start-up needs.
+    fn probe_forces(&mut self, shift: f64) -> super::integrate::ProbedLoads {
+        let p = &mut self.particles;
+        let saved = (p.pos.clone(), p.vel.clone(), p.quat.clone(), p.angvel.clone(), p.force.clone(), p.torque.clone());
+        let saved_status = self.beam_status.clone();
+        let saved_time = self.time_s;
+        for i in 0..p.len() {
+            let a = saved.4[i] / p.mass[i];
+            let alpha = saved.5[i] / p.inertia[i];
+            p.pos[i] = saved.0[i] + saved.1[i] * shift + a * (0.5 * shift * shift);
+            p.vel[i] = saved.1[i] + a * shift;
+            let turn = saved.3[i] * shift + alpha * (0.5 * shift * shift);
+            p.quat[i] = super::math::quat_from_rotation_vector(&turn) * saved.2[i];
+            p.angvel[i] = saved.3[i] + alpha * shift;
+        }
+        p.update_rotations();
+        self.time_s = shift;
+        if let Some(bp) = self.physics.beams {
+            self.beam_pass(&bp);
+        }
+        if let Some(pc) = self.physics.pair_contact {
+            self.update_neighbors();
+            self.pair_pass(&pc);
+        }
+        if let Some(plate) = self.physics.plate {
+            let (z_w, v_w) = (plate.motion.height(shift), plate.motion.velocity(shift));
+            let p = &self.particles;
+            for i in 0..p.len() {
+                self.plate_load[i] =
+                    contact::plate_load(&plate.law, p.pos[i].z, p.vel[i].z, p.radius[i], p.mass[i], z_w, v_w);
+            }
+        }
+        self.gather();
+        self.apply_loads();
+        let p = &mut self.particles;
+        let probed = super::integrate::ProbedLoads {
+            quat: p.quat.clone(),
+            angvel: p.angvel.clone(),
+            force: std::mem::replace(&mut p.force, saved.4),
+            torque: std::mem::replace(&mut p.torque, saved.5),
+        };
+        (p.pos, p.vel, p.quat, p.angvel) = (saved.0, saved.1, saved.2, saved.3);
+        p.update_rotations();
+        self.beam_status = saved_status;
+        self.time_s = saved_time;
+        probed
     }
 
     /// Advances one time step.

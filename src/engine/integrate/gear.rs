@@ -57,7 +57,43 @@ fn quat_second_derivative(q: &Quat, q_dot: &Quat, angacc_lab: &Vec3) -> Quat {
     qn * (-0.25 * w.norm_squared()) + (pure(angacc_lab) * qn) * 0.5
 }
 
+/// The loads and orientations at a state shifted in time, for the start-up of the derivatives.
+#[derive(Clone, Debug)]
+pub struct ProbedLoads {
+    pub quat: Vec<Quat>,
+    pub angvel: Vec<Vec3>,
+    pub force: Vec<Vec3>,
+    pub torque: Vec<Vec3>,
+}
+
 impl Gear6 {
+    /// Sets r3, r4 (and q3, q4) from central differences of the accelerations at ±s around the
+    /// start, where `p` holds the loads at the start: d³x/dt³ ≈ (a₊ − a₋)/2s and
+    /// d⁴x/dt⁴ ≈ (a₊ − 2a₀ + a₋)/s², both to O(s²).
+    pub fn start_higher_derivatives(
+        &mut self,
+        p: &Particles,
+        dt: f64,
+        s: f64,
+        plus: &ProbedLoads,
+        minus: &ProbedLoads,
+    ) {
+        let (c3, c4) = (dt.powi(3) / 6.0, dt.powi(4) / 24.0);
+        for i in 0..p.len() {
+            let inv_m = 1.0 / p.mass[i];
+            let (ap, a0, am) = (plus.force[i] * inv_m, p.force[i] * inv_m, minus.force[i] * inv_m);
+            self.translation[i][1] = (ap - am) * (c3 / (2.0 * s));
+            self.translation[i][2] = (ap - a0 * 2.0 + am) * (c4 / (s * s));
+            let q_ddot =
+                |q: &Quat, w: &Vec3, t: &Vec3| quat_second_derivative(q, &quat_derivative(q, w), &(t / p.inertia[i]));
+            let qp = q_ddot(&plus.quat[i], &plus.angvel[i], &plus.torque[i]);
+            let q0 = q_ddot(&p.quat[i], &p.angvel[i], &p.torque[i]);
+            let qm = q_ddot(&minus.quat[i], &minus.angvel[i], &minus.torque[i]);
+            self.rotation[i][2] = (qp - qm) * (c3 / (2.0 * s));
+            self.rotation[i][3] = (qp - q0 * 2.0 + qm) * (c4 / (s * s));
+        }
+    }
+
     /// Starts from the state in `p`, with `p.force` and `p.torque` evaluated on it.
     pub fn new(p: &Particles, dt: f64, c0: GearC0) -> Self {
         let h2 = 0.5 * dt * dt;

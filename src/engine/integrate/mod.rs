@@ -4,7 +4,7 @@
 mod gear;
 mod verlet;
 
-pub use gear::{Gear6, GearC0};
+pub use gear::{Gear6, GearC0, ProbedLoads};
 pub use verlet::Verlet;
 
 use super::state::Particles;
