@@ -295,6 +295,8 @@ fn as_printed_shear_prefactor_three_violates_moment_balance() {
 
 /// The generalised force (F_i, F_j, T_i, T_j) from central differences of U: positions moved by
 /// ±h_x along the lab axes, orientations by ±h_r rotation vectors left-multiplied (lab frame).
+// k indexes the lab axis of both the perturbation and the component, so a range loop reads best.
+#[allow(clippy::needless_range_loop)]
 fn fd_gradient(s: &BeamSection, cfg: &Config, h_x: f64, h_r: f64) -> [Vec3; 4] {
     let b = &cfg.bond;
     let mut out = [Vec3::zeros(); 4];

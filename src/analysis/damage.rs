@@ -19,18 +19,10 @@ use super::error::{Result, bail};
 
 /// Midpoints ½(x_i + x_j) of the given beams \[m], written into `out` (cleared first; reuse it
 /// across frames to avoid allocating).
-pub fn beam_midpoints(
-    position_m: &[Vector3<f64>],
-    beam_ends: &[[u32; 2]],
-    out: &mut Vec<Vector3<f64>>,
-) -> Result<()> {
+pub fn beam_midpoints(position_m: &[Vector3<f64>], beam_ends: &[[u32; 2]], out: &mut Vec<Vector3<f64>>) -> Result<()> {
     check_ends(beam_ends, position_m.len(), "beam_midpoints")?;
     out.clear();
-    out.extend(
-        beam_ends
-            .iter()
-            .map(|&[i, j]| 0.5 * (position_m[i as usize] + position_m[j as usize])),
-    );
+    out.extend(beam_ends.iter().map(|&[i, j]| 0.5 * (position_m[i as usize] + position_m[j as usize])));
     Ok(())
 }
 
@@ -67,23 +59,12 @@ impl AzimuthalCorrelation {
         if n_bins == 0 {
             bail!("AzimuthalCorrelation::new: n_bins must be > 0");
         }
-        Ok(Self {
-            n_bins,
-            pair_counts: vec![0; n_bins],
-            n_pairs: 0,
-            n_points: 0,
-            phi: Vec::new(),
-        })
+        Ok(Self { n_bins, pair_counts: vec![0; n_bins], n_pairs: 0, n_points: 0, phi: Vec::new() })
     }
 
     /// Adds one set of points \[m]. Points closer than `min_radius_m` to the axis are skipped:
     /// their azimuth is dominated by noise (and undefined on the axis).
-    pub fn add(
-        &mut self,
-        point_m: &[Vector3<f64>],
-        axis_xy_m: [f64; 2],
-        min_radius_m: f64,
-    ) -> Result<()> {
+    pub fn add(&mut self, point_m: &[Vector3<f64>], axis_xy_m: [f64; 2], min_radius_m: f64) -> Result<()> {
         if min_radius_m.is_nan() || min_radius_m < 0.0 || !axis_xy_m.iter().all(|v| v.is_finite()) {
             bail!("AzimuthalCorrelation::add: need finite axis and min_radius_m ≥ 0");
         }
@@ -102,10 +83,7 @@ impl AzimuthalCorrelation {
         // rem_euclid can return exactly TAU for tiny negative inputs; fold it to 0 and re-sort
         // only if that happened (keeps every azimuth in [0, 2π), which the sweep relies on).
         if self.phi.last().is_some_and(|&v| v >= TAU) {
-            self.phi
-                .iter_mut()
-                .filter(|v| **v >= TAU)
-                .for_each(|v| *v = 0.0);
+            self.phi.iter_mut().filter(|v| **v >= TAU).for_each(|v| *v = 0.0);
             self.phi.sort_by(f64::total_cmp);
         }
         let n = self.phi.len();
@@ -116,11 +94,8 @@ impl AzimuthalCorrelation {
         // takes the remainder up to P (separation ≤ π).
         let mut prev = 0u64;
         for e in 1..=self.n_bins {
-            let below = if e == self.n_bins {
-                pairs
-            } else {
-                pairs_closer_than(&self.phi, e as f64 * PI / self.n_bins as f64)
-            };
+            let below =
+                if e == self.n_bins { pairs } else { pairs_closer_than(&self.phi, e as f64 * PI / self.n_bins as f64) };
             self.pair_counts[e - 1] += below - prev;
             prev = below;
         }
@@ -129,9 +104,7 @@ impl AzimuthalCorrelation {
 
     /// Bin centres \[rad].
     pub fn bin_centres_rad(&self) -> Vec<f64> {
-        (0..self.n_bins)
-            .map(|k| (k as f64 + 0.5) * PI / self.n_bins as f64)
-            .collect()
+        (0..self.n_bins).map(|k| (k as f64 + 0.5) * PI / self.n_bins as f64).collect()
     }
 
     /// g_k, normalised as in the type docs; empty if no pair has been added.
@@ -152,10 +125,7 @@ impl AzimuthalCorrelation {
         let c = self.bin_centres_rad();
         (0..g.len())
             .find(|&k| {
-                let (lo, hi) = (
-                    k.saturating_sub(half_window),
-                    (k + half_window).min(g.len() - 1),
-                );
+                let (lo, hi) = (k.saturating_sub(half_window), (k + half_window).min(g.len() - 1));
                 c[k] > min_angle_rad && g[k] > 1.0 && (lo..=hi).all(|j| g[j] <= g[k])
             })
             .map(|k| c[k])
@@ -204,26 +174,13 @@ impl PolarOrientation {
         if n_bins == 0 {
             bail!("PolarOrientation::new: n_bins must be > 0");
         }
-        Ok(Self {
-            n_bins,
-            counts: vec![0; n_bins],
-            n_axes: 0,
-        })
+        Ok(Self { n_bins, counts: vec![0; n_bins], n_axes: 0 })
     }
 
     /// Adds the axes x_j − x_i of the beams with `selected[b]` (e.g. `!intact[b]` for broken).
-    pub fn add_beams(
-        &mut self,
-        position_m: &[Vector3<f64>],
-        beam_ends: &[[u32; 2]],
-        selected: &[bool],
-    ) -> Result<()> {
+    pub fn add_beams(&mut self, position_m: &[Vector3<f64>], beam_ends: &[[u32; 2]], selected: &[bool]) -> Result<()> {
         if selected.len() != beam_ends.len() {
-            bail!(
-                "PolarOrientation::add_beams: {} flags for {} beams",
-                selected.len(),
-                beam_ends.len()
-            );
+            bail!("PolarOrientation::add_beams: {} flags for {} beams", selected.len(), beam_ends.len());
         }
         check_ends(beam_ends, position_m.len(), "PolarOrientation::add_beams")?;
         for (b, &[i, j]) in beam_ends.iter().enumerate() {
@@ -266,10 +223,7 @@ impl PolarOrientation {
         if a.is_empty() || b.is_empty() {
             bail!("PolarOrientation::ratio_to: empty histogram");
         }
-        Ok(a.iter()
-            .zip(&b)
-            .map(|(x, y)| if *y > 0.0 { x / y } else { f64::NAN })
-            .collect())
+        Ok(a.iter().zip(&b).map(|(x, y)| if *y > 0.0 { x / y } else { f64::NAN }).collect())
     }
 }
 
@@ -327,11 +281,7 @@ impl DamageMap {
         plate_z_m: f64,
     ) -> Result<()> {
         if midpoint_m.len() != intact.len() {
-            bail!(
-                "DamageMap::add_realization: {} midpoints for {} flags",
-                midpoint_m.len(),
-                intact.len()
-            );
+            bail!("DamageMap::add_realization: {} midpoints for {} flags", midpoint_m.len(), intact.len());
         }
         for (p, &ok) in midpoint_m.iter().zip(intact) {
             match self.bin(p, axis_xy_m, plate_z_m) {
@@ -353,8 +303,7 @@ impl DamageMap {
             return None;
         }
         let k = ((r / self.r_max_m * self.n_r as f64) as usize).min(self.n_r - 1);
-        let l = (((h - self.h_min_m) / (self.h_max_m - self.h_min_m) * self.n_h as f64) as usize)
-            .min(self.n_h - 1);
+        let l = (((h - self.h_min_m) / (self.h_max_m - self.h_min_m) * self.n_h as f64) as usize).min(self.n_h - 1);
         Some(l * self.n_r + k)
     }
 
@@ -401,21 +350,13 @@ pub fn damage_front(
     eval_time_s: &[f64],
 ) -> Result<Vec<FrontPoint>> {
     if failure_time_s.len() != failure_height_m.len() {
-        bail!(
-            "damage_front: {} times for {} heights",
-            failure_time_s.len(),
-            failure_height_m.len()
-        );
+        bail!("damage_front: {} times for {} heights", failure_time_s.len(), failure_height_m.len());
     }
     if !(window_s > 0.0 && window_s.is_finite()) {
         bail!("damage_front: window_s = {window_s} must be finite and > 0");
     }
-    let mut ev: Vec<(f64, f64)> = failure_time_s
-        .iter()
-        .zip(failure_height_m)
-        .filter(|(t, _)| !t.is_nan())
-        .map(|(&t, &h)| (t, h))
-        .collect();
+    let mut ev: Vec<(f64, f64)> =
+        failure_time_s.iter().zip(failure_height_m).filter(|(t, _)| !t.is_nan()).map(|(&t, &h)| (t, h)).collect();
     if ev.iter().any(|&(t, h)| !(t.is_finite() && h.is_finite())) {
         bail!("damage_front: infinite time or non-finite height");
     }
@@ -426,29 +367,19 @@ pub fn damage_front(
             let lo = ev.partition_point(|e| e.0 <= t - window_s);
             let hi = ev.partition_point(|e| e.0 <= t);
             let w = &ev[lo..hi.max(lo)];
-            let (max, sum) = w
-                .iter()
-                .fold((f64::NEG_INFINITY, 0.0), |(m, s), e| (m.max(e.1), s + e.1));
+            let (max, sum) = w.iter().fold((f64::NEG_INFINITY, 0.0), |(m, s), e| (m.max(e.1), s + e.1));
             FrontPoint {
                 time_s: t,
                 n_failures: w.len(),
                 max_height_m: if w.is_empty() { f64::NAN } else { max },
-                mean_height_m: if w.is_empty() {
-                    f64::NAN
-                } else {
-                    sum / w.len() as f64
-                },
+                mean_height_m: if w.is_empty() { f64::NAN } else { sum / w.len() as f64 },
             }
         })
         .collect())
 }
 
 fn check_ends(ends: &[[u32; 2]], n: usize, who: &str) -> Result<()> {
-    if let Some((b, e)) = ends
-        .iter()
-        .enumerate()
-        .find(|(_, e)| e[0] as usize >= n || e[1] as usize >= n)
-    {
+    if let Some((b, e)) = ends.iter().enumerate().find(|(_, e)| e[0] as usize >= n || e[1] as usize >= n) {
         bail!("{who}: beam {b} = {e:?} refers past {n} particles");
     }
     Ok(())
@@ -472,11 +403,7 @@ mod tests {
         // (10°, 112°) → 102°, (345°, 112°) → 233° folded to 127°. Bins 2, 10, 12 get one pair
         // each; g there = 18/3 = 6.
         let mut a = AzimuthalCorrelation::new(18).unwrap();
-        let pts = [
-            at_azimuth(10.0, 1.0, 0.0),
-            at_azimuth(345.0, 2.0, 5.0),
-            at_azimuth(112.0, 0.5, 1.0),
-        ];
+        let pts = [at_azimuth(10.0, 1.0, 0.0), at_azimuth(345.0, 2.0, 5.0), at_azimuth(112.0, 0.5, 1.0)];
         a.add(&pts, AXIS, 0.0).unwrap();
         let mut want = vec![0u64; 18];
         want[2] = 1;
@@ -487,12 +414,7 @@ mod tests {
         assert_eq!(a.g()[10], 6.0);
         // A point on the axis is skipped; with min radius 0.7 so is the r = 0.5 point.
         let mut b = AzimuthalCorrelation::new(18).unwrap();
-        b.add(
-            &[pts[0], pts[1], pts[2], Vector3::new(1.0, -2.0, 3.0)],
-            AXIS,
-            0.7,
-        )
-        .unwrap();
+        b.add(&[pts[0], pts[1], pts[2], Vector3::new(1.0, -2.0, 3.0)], AXIS, 0.7).unwrap();
         assert_eq!((b.n_points, b.n_pairs, b.pair_counts[2]), (2, 1, 1));
         assert!(AzimuthalCorrelation::new(0).is_err());
         assert!(b.add(&pts, AXIS, -1.0).is_err());
@@ -504,15 +426,8 @@ mod tests {
         // sweep must give exactly the O(n²) histogram (equality: random floats essentially never
         // lie on an edge, and both use the same < / ≤ convention).
         let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let mut pts: Vec<Vector3<f64>> = (0..400)
-            .map(|_| {
-                at_azimuth(
-                    rng.random_range(0.0..360.0),
-                    rng.random_range(0.1..1.0),
-                    0.0,
-                )
-            })
-            .collect();
+        let mut pts: Vec<Vector3<f64>> =
+            (0..400).map(|_| at_azimuth(rng.random_range(0.0..360.0), rng.random_range(0.1..1.0), 0.0)).collect();
         pts.push(pts[7]);
         let n_bins = 36;
         let mut a = AzimuthalCorrelation::new(n_bins).unwrap();
@@ -549,19 +464,12 @@ mod tests {
                 let (u1, u2): (f64, f64) = (1.0 - rng.random::<f64>(), rng.random());
                 let jitter = 2.0 * (-2.0 * u1.ln()).sqrt() * (TAU * u2).cos();
                 let phi = 17.0 + 60.0 * j as f64 + jitter;
-                pts.push(at_azimuth(
-                    phi,
-                    rng.random_range(1e-3..8e-3),
-                    rng.random_range(0.0..0.016),
-                ));
+                pts.push(at_azimuth(phi, rng.random_range(1e-3..8e-3), rng.random_range(0.0..0.016)));
             }
         }
         let mut a = AzimuthalCorrelation::new(60).unwrap();
         a.add(&pts, AXIS, 5e-4).unwrap();
-        let peak = a
-            .first_peak_rad(30f64.to_radians(), 3)
-            .unwrap()
-            .to_degrees();
+        let peak = a.first_peak_rad(30f64.to_radians(), 3).unwrap().to_degrees();
         assert!((peak - 60.0).abs() <= 3.0, "first peak at {peak}°");
         // Between the planes (30°) there are almost no pairs: g ≪ 1. Within 2° jitter the
         // separation 30° is 10σ from any plane pair.
@@ -585,30 +493,17 @@ mod tests {
             h.add_axis(&a).unwrap();
         }
         let sigma = 1.0 / ((n / 10) as f64).sqrt();
-        assert!(
-            h.density().iter().all(|p| (p - 1.0).abs() < 4.0 * sigma),
-            "{:?}",
-            h.density()
-        );
+        assert!(h.density().iter().all(|p| (p - 1.0).abs() < 4.0 * sigma), "{:?}", h.density());
         // Beams from positions: one along z (|cos| = 1 → last bin), one in the plane (first bin),
         // one at 60° from z (|cos| = 0.5 → bin 5), one not selected.
         let pos = [
             Vector3::zeros(),
             Vector3::new(0.0, 0.0, -2.0),
             Vector3::new(3.0, 0.0, 0.0),
-            Vector3::new(
-                0.0,
-                60f64.to_radians().sin(),
-                60f64.to_radians().cos() + 1e-12,
-            ),
+            Vector3::new(0.0, 60f64.to_radians().sin(), 60f64.to_radians().cos() + 1e-12),
         ];
         let mut b = PolarOrientation::new(10).unwrap();
-        b.add_beams(
-            &pos,
-            &[[0, 1], [0, 2], [0, 3], [1, 2]],
-            &[true, true, true, false],
-        )
-        .unwrap();
+        b.add_beams(&pos, &[[0, 1], [0, 2], [0, 3], [1, 2]], &[true, true, true, false]).unwrap();
         assert_eq!(b.counts, vec![1, 0, 0, 0, 0, 1, 0, 0, 0, 1]);
         assert!(b.add_axis(&Vector3::zeros()).is_err());
         assert!(b.add_beams(&pos, &[[0, 9]], &[true]).is_err());
@@ -628,10 +523,8 @@ mod tests {
             at_azimuth(90.0, 1.5, 0.5),
             at_azimuth(0.0, 5.0, 0.0),
         ];
-        m.add_realization(&a, &[true, false, false, false], AXIS, plate)
-            .unwrap();
-        m.add_realization(&a[..2], &[false, false], AXIS, plate)
-            .unwrap();
+        m.add_realization(&a, &[true, false, false, false], AXIS, plate).unwrap();
+        m.add_realization(&a[..2], &[false, false], AXIS, plate).unwrap();
         let d = m.damage();
         assert_eq!(d[0], 0.75);
         assert_eq!(d[3], 1.0);
@@ -651,23 +544,12 @@ mod tests {
         let t = [3e-6, 1e-6, 5e-6, 2e-6, f64::NAN, 4e-6];
         let h = [2e-3, 1e-3, 4e-3, 3e-3, 9.0, 5e-3];
         let f = damage_front(&t, &h, 1.5e-6, &[2e-6, 4e-6, 5e-6, 6e-6, 1e-4]).unwrap();
-        let got: Vec<(usize, f64, f64)> = f
-            .iter()
-            .map(|p| (p.n_failures, p.max_height_m, p.mean_height_m))
-            .collect();
+        let got: Vec<(usize, f64, f64)> = f.iter().map(|p| (p.n_failures, p.max_height_m, p.mean_height_m)).collect();
         // Exact decimals of sums of two or one numbers: 1e-15 absolute on mm-sized values.
-        let want = [
-            (2, 3e-3, 2e-3),
-            (2, 5e-3, 3.5e-3),
-            (2, 5e-3, 4.5e-3),
-            (1, 4e-3, 4e-3),
-        ];
+        let want = [(2, 3e-3, 2e-3), (2, 5e-3, 3.5e-3), (2, 5e-3, 4.5e-3), (1, 4e-3, 4e-3)];
         for (g, w) in got.iter().zip(want) {
             assert_eq!(g.0, w.0);
-            assert!(
-                (g.1 - w.1).abs() < 1e-15 && (g.2 - w.2).abs() < 1e-15,
-                "{got:?}"
-            );
+            assert!((g.1 - w.1).abs() < 1e-15 && (g.2 - w.2).abs() < 1e-15, "{got:?}");
         }
         assert_eq!(f[4].n_failures, 0);
         assert!(f[4].max_height_m.is_nan());
@@ -679,20 +561,11 @@ mod tests {
         let heights: Vec<f64> = times
             .iter()
             .enumerate()
-            .map(|(i, &t)| {
-                if i % 4 == 0 {
-                    400.0 * t
-                } else {
-                    400.0 * t * rng.random::<f64>()
-                }
-            })
+            .map(|(i, &t)| if i % 4 == 0 { 400.0 * t } else { 400.0 * t * rng.random::<f64>() })
             .collect();
         let eval: Vec<f64> = (1..20).map(|k| k as f64 * 1e-6).collect();
         for p in damage_front(&times, &heights, 2e-7, &eval).unwrap() {
-            assert!(
-                (p.max_height_m - 400.0 * p.time_s).abs() <= 400.0 * 4e-8 + 1e-12,
-                "{p:?}"
-            );
+            assert!((p.max_height_m - 400.0 * p.time_s).abs() <= 400.0 * 4e-8 + 1e-12, "{p:?}");
         }
         assert!(damage_front(&t, &h[..2], 1e-6, &[0.0]).is_err());
         assert!(damage_front(&t, &h, 0.0, &[0.0]).is_err());

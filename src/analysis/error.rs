@@ -30,11 +30,7 @@ pub(crate) use bail;
 
 /// Checks that every mass is finite and > 0; `what` names the argument in the message.
 pub(crate) fn check_positive(values: &[f64], what: &str) -> Result<()> {
-    if let Some((i, v)) = values
-        .iter()
-        .enumerate()
-        .find(|(_, v)| !(v.is_finite() && **v > 0.0))
-    {
+    if let Some((i, v)) = values.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v > 0.0)) {
         bail!("{what}[{i}] = {v} must be finite and > 0");
     }
     Ok(())

@@ -68,12 +68,7 @@ impl FragmentTracker {
     /// `beam_ends[b]` are particle indices, `intact[b]` the state of beam b, `particle_mass_kg`
     /// one positive mass per particle. Fragment ids start as 0..k in order of the lowest particle
     /// index of each component.
-    pub fn new(
-        n_particles: usize,
-        beam_ends: &[[u32; 2]],
-        intact: &[bool],
-        particle_mass_kg: &[f64],
-    ) -> Result<Self> {
+    pub fn new(n_particles: usize, beam_ends: &[[u32; 2]], intact: &[bool], particle_mass_kg: &[f64]) -> Result<Self> {
         if n_particles == 0 {
             bail!("FragmentTracker::new: no particles");
         }
@@ -81,18 +76,10 @@ impl FragmentTracker {
             bail!("FragmentTracker::new: too many particles or beams for u32 indices");
         }
         if intact.len() != beam_ends.len() {
-            bail!(
-                "FragmentTracker::new: {} intact flags for {} beams",
-                intact.len(),
-                beam_ends.len()
-            );
+            bail!("FragmentTracker::new: {} intact flags for {} beams", intact.len(), beam_ends.len());
         }
         if particle_mass_kg.len() != n_particles {
-            bail!(
-                "FragmentTracker::new: {} masses for {} particles",
-                particle_mass_kg.len(),
-                n_particles
-            );
+            bail!("FragmentTracker::new: {} masses for {} particles", particle_mass_kg.len(), n_particles);
         }
         check_positive(particle_mass_kg, "particle_mass_kg")?;
         check_ends(beam_ends, n_particles, "FragmentTracker::new")?;
@@ -149,10 +136,7 @@ impl FragmentTracker {
     /// means the caller's event stream and the tracker disagree.
     pub fn break_beam(&mut self, b: usize, time_s: f64) -> Result<Option<Split>> {
         if b >= self.ends.len() {
-            bail!(
-                "break_beam: beam {b} out of range ({} beams)",
-                self.ends.len()
-            );
+            bail!("break_beam: beam {b} out of range ({} beams)", self.ends.len());
         }
         if !self.intact[b] {
             bail!("break_beam: beam {b} is already broken");
@@ -221,12 +205,7 @@ impl FragmentTracker {
         self.frag_count.push(child_particles);
         self.frag_time.push(time_s);
         self.frag_parent.push(parent);
-        Ok(Some(Split {
-            parent,
-            child,
-            child_particles,
-            child_mass_kg: child_mass,
-        }))
+        Ok(Some(Split { parent, child, child_particles, child_mass_kg: child_mass }))
     }
 
     /// Number of particles.
@@ -279,14 +258,7 @@ impl FragmentTracker {
         velocity_m_s: &[Vector3<f64>],
         radius_m: &[f64],
     ) -> Result<Vec<FragmentStats>> {
-        fragment_stats(
-            &self.label,
-            &self.particle_mass,
-            position_m,
-            velocity_m_s,
-            radius_m,
-            &self.frag_time,
-        )
+        fragment_stats(&self.label, &self.particle_mass, position_m, velocity_m_s, radius_m, &self.frag_time)
     }
 }
 
@@ -336,11 +308,7 @@ pub fn fragment_stats(
     check_positive(radius_m, "radius_m")?;
     let n_frag = labels.iter().map(|&f| f as usize + 1).max().unwrap_or(0);
     if !separation_time_s.is_empty() && separation_time_s.len() < n_frag {
-        bail!(
-            "fragment_stats: {} separation times for {} fragment ids",
-            separation_time_s.len(),
-            n_frag
-        );
+        bail!("fragment_stats: {} separation times for {} fragment ids", separation_time_s.len(), n_frag);
     }
     let mut mass = vec![0.0; n_frag];
     let mut count = vec![0u32; n_frag];
@@ -392,10 +360,7 @@ impl FragmentMembers {
 /// pass [`FragmentTracker::n_fragments`] or the k of [`label_components`].
 pub fn fragment_members(labels: &[u32], n_fragments: usize) -> Result<FragmentMembers> {
     if let Some(p) = labels.iter().position(|&f| f as usize >= n_fragments) {
-        bail!(
-            "fragment_members: particle {p} has label {} ≥ {n_fragments}",
-            labels[p]
-        );
+        bail!("fragment_members: particle {p} has label {} ≥ {n_fragments}", labels[p]);
     }
     let mut start = vec![0u32; n_fragments + 1];
     for &f in labels {
@@ -415,17 +380,9 @@ pub fn fragment_members(labels: &[u32], n_fragments: usize) -> Result<FragmentMe
 
 /// From-scratch labelling of the intact-beam graph by breadth-first search. Returns the fragment
 /// id of each particle (0..k in order of each component's lowest particle index) and k.
-pub fn label_components(
-    n_particles: usize,
-    beam_ends: &[[u32; 2]],
-    intact: &[bool],
-) -> Result<(Vec<u32>, usize)> {
+pub fn label_components(n_particles: usize, beam_ends: &[[u32; 2]], intact: &[bool]) -> Result<(Vec<u32>, usize)> {
     if intact.len() != beam_ends.len() {
-        bail!(
-            "label_components: {} intact flags for {} beams",
-            intact.len(),
-            beam_ends.len()
-        );
+        bail!("label_components: {} intact flags for {} beams", intact.len(), beam_ends.len());
     }
     check_ends(beam_ends, n_particles, "label_components")?;
     if n_particles == 0 {
@@ -649,9 +606,7 @@ mod tests {
         // 2^10, so every sum is exact in f64 and the comparison can be exact.
         let mut rng = ChaCha8Rng::seed_from_u64(7);
         let n = 300;
-        let mass: Vec<f64> = (0..n)
-            .map(|_| rng.random_range(1..64) as f64 / 8.0)
-            .collect();
+        let mass: Vec<f64> = (0..n).map(|_| rng.random_range(1..64) as f64 / 8.0).collect();
         let mut ends = Vec::new();
         while ends.len() < 1500 {
             let (i, j) = (rng.random_range(0..n as u32), rng.random_range(0..n as u32));
@@ -674,11 +629,7 @@ mod tests {
             splits += s.is_some() as usize;
             assert_eq!(t.n_fragments(), before + s.is_some() as usize);
             let reference = reference_partition(n, &ends, &intact);
-            assert_eq!(
-                canonical(t.labels()),
-                reference,
-                "partition after break {step}"
-            );
+            assert_eq!(canonical(t.labels()), reference, "partition after break {step}");
             let mut fresh = vec![0.0; t.n_fragments()];
             let mut count = vec![0u32; t.n_fragments()];
             for p in 0..n {
@@ -699,18 +650,9 @@ mod tests {
         // Fragment A: particles 0 (1 kg at x=0, v=+1 x) and 1 (3 kg at x=4 m, v=-1 x), radii 1 m
         // each: centroid x = (0 + 12)/4 = 3 m, velocity (1 - 3)/4 = -0.5 m/s, d = 2·2^{1/3} m.
         // Fragment B: particle 2 alone, radius 0.5 m: d = 1 m.
-        let pos = [
-            Vector3::new(0.0, 0.0, 0.0),
-            Vector3::new(4.0, 0.0, 0.0),
-            Vector3::new(0.0, 0.0, 9.0),
-        ];
-        let vel = [
-            Vector3::new(1.0, 0.0, 0.0),
-            Vector3::new(-1.0, 0.0, 0.0),
-            Vector3::new(0.0, 0.0, 2.0),
-        ];
-        let mut t =
-            FragmentTracker::new(3, &[[0, 1], [1, 2]], &[true; 2], &[1.0, 3.0, 2.0]).unwrap();
+        let pos = [Vector3::new(0.0, 0.0, 0.0), Vector3::new(4.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 9.0)];
+        let vel = [Vector3::new(1.0, 0.0, 0.0), Vector3::new(-1.0, 0.0, 0.0), Vector3::new(0.0, 0.0, 2.0)];
+        let mut t = FragmentTracker::new(3, &[[0, 1], [1, 2]], &[true; 2], &[1.0, 3.0, 2.0]).unwrap();
         t.break_beam(1, 1e-5).unwrap().unwrap();
         let s = t.stats(&pos, &vel, &[1.0, 1.0, 0.5]).unwrap();
         assert_eq!(s.len(), 2);

@@ -79,19 +79,10 @@ pub(crate) fn minimize(
             for (c, &i) in idx.iter().enumerate() {
                 x_try[i] += delta[c];
             }
-            let ok = valid(&x_try)
-                && eval(&x_try, &mut r_try, &mut j_try)
-                && r_try.iter().all(|v| v.is_finite());
-            let chi2_try = if ok {
-                r_try.norm_squared()
-            } else {
-                f64::INFINITY
-            };
+            let ok = valid(&x_try) && eval(&x_try, &mut r_try, &mut j_try) && r_try.iter().all(|v| v.is_finite());
+            let chi2_try = if ok { r_try.norm_squared() } else { f64::INFINITY };
             if chi2_try <= chi2 {
-                let small_step = idx
-                    .iter()
-                    .enumerate()
-                    .all(|(c, &i)| delta[c].abs() <= 1e-10 * (x[i].abs() + 1e-10));
+                let small_step = idx.iter().enumerate().all(|(c, &i)| delta[c].abs() <= 1e-10 * (x[i].abs() + 1e-10));
                 let small_gain = chi2 - chi2_try <= 1e-12 * chi2 + 1e-300;
                 std::mem::swap(&mut x, &mut x_try);
                 std::mem::swap(&mut r, &mut r_try);
@@ -113,9 +104,7 @@ pub(crate) fn minimize(
 
     let jf = free_cols(&j);
     let Some(ch) = (jf.transpose() * &jf).cholesky() else {
-        bail!(
-            "fit: singular normal matrix at the minimum (parameters not identifiable from these data)"
-        );
+        bail!("fit: singular normal matrix at the minimum (parameters not identifiable from these data)");
     };
     let cf = ch.inverse();
     let mut covariance = DMatrix::zeros(n_par, n_par);
@@ -124,12 +113,7 @@ pub(crate) fn minimize(
             covariance[(ia, ib)] = cf[(a, b)];
         }
     }
-    Ok(LmResult {
-        x,
-        chi2,
-        covariance,
-        iterations,
-    })
+    Ok(LmResult { x, chi2, covariance, iterations })
 }
 
 #[cfg(test)]

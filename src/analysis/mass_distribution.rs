@@ -39,12 +39,8 @@ impl LogBins {
             bail!("LogBins::new: per_decade = {per_decade} must be in 1..=1000");
         }
         // The 1e-9 keeps an m_max that is itself an edge (up to round-off) from adding a bin.
-        let n_bins = ((m_max / m_min).log10() * per_decade as f64 - 1e-9)
-            .ceil()
-            .max(1.0) as usize;
-        let edges = (0..=n_bins)
-            .map(|k| m_min * 10f64.powf(k as f64 / per_decade as f64))
-            .collect();
+        let n_bins = ((m_max / m_min).log10() * per_decade as f64 - 1e-9).ceil().max(1.0) as usize;
+        let edges = (0..=n_bins).map(|k| m_min * 10f64.powf(k as f64 / per_decade as f64)).collect();
         Ok(Self { per_decade, edges })
     }
 
@@ -55,10 +51,7 @@ impl LogBins {
         }
         check_positive(particle_mass_kg, "particle_mass_kg")?;
         let total: f64 = particle_mass_kg.iter().sum();
-        let min = particle_mass_kg
-            .iter()
-            .copied()
-            .fold(f64::INFINITY, f64::min);
+        let min = particle_mass_kg.iter().copied().fold(f64::INFINITY, f64::min);
         if particle_mass_kg.len() == 1 {
             bail!("LogBins::from_particle_masses: one particle gives no mass range");
         }
@@ -115,13 +108,7 @@ pub struct MassHistogram {
 impl MassHistogram {
     pub fn new(bins: LogBins) -> Self {
         let n = bins.n_bins();
-        Self {
-            bins,
-            counts: vec![0; n],
-            n_realizations: 0,
-            n_below: 0,
-            n_above: 0,
-        }
+        Self { bins, counts: vec![0; n], n_realizations: 0, n_below: 0, n_above: 0 }
     }
 
     /// Adds one realization given its fragment masses normalised by its total mass.
@@ -174,9 +161,7 @@ impl MassHistogram {
             m_hi: self.bins.edges[1..].to_vec(),
             m_centre: (0..n).map(|k| self.bins.centre(k)).collect(),
             density: (0..n).map(|k| counts[k] / (normaliser * w[k])).collect(),
-            sigma: (0..n)
-                .map(|k| counts[k].sqrt() / (normaliser * w[k]))
-                .collect(),
+            sigma: (0..n).map(|k| counts[k].sqrt() / (normaliser * w[k])).collect(),
             counts,
             normaliser,
             normalisation,
@@ -226,8 +211,7 @@ impl AstromParams {
     /// F(m).
     pub fn density(&self, m: f64) -> f64 {
         self.amplitude
-            * ((1.0 - self.beta) * m.powf(-self.tau) * (-m / self.m0).exp()
-                + self.beta * (-m / self.m1).exp())
+            * ((1.0 - self.beta) * m.powf(-self.tau) * (-m / self.m0).exp() + self.beta * (-m / self.m1).exp())
     }
 }
 
@@ -265,12 +249,7 @@ pub struct AstromFitOptions {
 
 impl Default for AstromFitOptions {
     fn default() -> Self {
-        Self {
-            m_lo: 0.0,
-            m_hi: f64::INFINITY,
-            passes: 3,
-            max_iter: 500,
-        }
+        Self { m_lo: 0.0, m_hi: f64::INFINITY, passes: 3, max_iter: 500 }
     }
 }
 
@@ -309,27 +288,17 @@ pub fn fit_astrom(
     if !(density.normaliser.is_finite() && density.normaliser > 0.0) {
         bail!("fit_astrom: normaliser {} must be > 0", density.normaliser);
     }
-    let p0 = AstromParams {
-        tau: fix_tau.unwrap_or(start.tau),
-        ..*start
-    };
+    let p0 = AstromParams { tau: fix_tau.unwrap_or(start.tau), ..*start };
     let p0_ok = p0.amplitude > 0.0 && p0.m0 > 0.0 && p0.m1 > 0.0 && p0.tau.is_finite();
     if !(p0_ok && (0.0..=1.0).contains(&p0.beta)) {
         bail!("fit_astrom: start {p0:?} needs A, m̄0, m̄1 > 0, β in [0, 1], finite τ");
     }
-    let used: Vec<usize> = (0..n)
-        .filter(|&k| density.m_lo[k] >= options.m_lo && density.m_hi[k] <= options.m_hi)
-        .collect();
-    if used
-        .iter()
-        .any(|&k| !(density.m_lo[k] > 0.0 && density.m_hi[k] > density.m_lo[k]))
-    {
+    let used: Vec<usize> =
+        (0..n).filter(|&k| density.m_lo[k] >= options.m_lo && density.m_hi[k] <= options.m_hi).collect();
+    if used.iter().any(|&k| !(density.m_lo[k] > 0.0 && density.m_hi[k] > density.m_lo[k])) {
         bail!("fit_astrom: bin edges must be positive and increasing");
     }
-    if used
-        .iter()
-        .any(|&k| density.counts[k].is_nan() || density.counts[k] < 0.0)
-    {
+    if used.iter().any(|&k| density.counts[k].is_nan() || density.counts[k] < 0.0) {
         bail!("fit_astrom: negative or NaN count");
     }
     let nu = used.len();
@@ -399,16 +368,8 @@ pub fn fit_astrom(
         result = Some(res);
     }
     let res = result.expect("at least one pass");
-    let chi2 = (0..nu)
-        .map(|b| (mu[b] - observed[b]).powi(2) / variance[b])
-        .sum();
-    let params = AstromParams {
-        amplitude: x[0].exp(),
-        beta: x[1],
-        tau: x[2],
-        m0: x[3].exp(),
-        m1: x[4].exp(),
-    };
+    let chi2 = (0..nu).map(|b| (mu[b] - observed[b]).powi(2) / variance[b]).sum();
+    let params = AstromParams { amplitude: x[0].exp(), beta: x[1], tau: x[2], m0: x[3].exp(), m1: x[4].exp() };
     // Natural = D·θ-covariance·D with D = diag(A, 1, 1, m̄0, m̄1) (d A = A d ln A).
     let scale = [params.amplitude, 1.0, 1.0, params.m0, params.m1];
     let mut covariance = [[0.0; 5]; 5];
@@ -421,13 +382,7 @@ pub fn fit_astrom(
     let n_free = free.iter().filter(|&&f| f).count();
     Ok(AstromFit {
         params,
-        sigma: AstromParams {
-            amplitude: sd(0),
-            beta: sd(1),
-            tau: sd(2),
-            m0: sd(3),
-            m1: sd(4),
-        },
+        sigma: AstromParams { amplitude: sd(0), beta: sd(1), tau: sd(2), m0: sd(3), m1: sd(4) },
         covariance,
         tau_fixed: fix_tau.is_some(),
         chi2,
@@ -481,11 +436,7 @@ pub fn q3_distribution(fragment_mass_normalised: &[f64]) -> Result<Q3Curve> {
         cum += v;
         q3.push(cum / total);
     }
-    Ok(Q3Curve {
-        s: m.iter().map(|v| v.cbrt()).collect(),
-        q3,
-        q3_mid,
-    })
+    Ok(Q3Curve { s: m.iter().map(|v| v.cbrt()).collect(), q3, q3_mid })
 }
 
 /// Q3(s) = 1 − exp[−(s/s_c)^{k_s}] fitted to the points with s ≥ s_min.
@@ -507,38 +458,20 @@ pub struct WeibullFit {
 /// ln(−ln(1−Q3)) = k ln s − k ln s_c over the points with 0 < Q3 < 1, so no guess is needed.
 pub fn fit_weibull_q3(s: &[f64], q3: &[f64], s_min: f64) -> Result<WeibullFit> {
     if s.len() != q3.len() {
-        bail!(
-            "fit_weibull_q3: {} sizes for {} Q3 values",
-            s.len(),
-            q3.len()
-        );
+        bail!("fit_weibull_q3: {} sizes for {} Q3 values", s.len(), q3.len());
     }
-    let pts: Vec<(f64, f64)> = s
-        .iter()
-        .zip(q3)
-        .filter(|&(&s, _)| s >= s_min)
-        .map(|(&s, &q)| (s, q))
-        .collect();
-    if pts
-        .iter()
-        .any(|&(s, q)| !(s > 0.0 && s.is_finite() && q.is_finite()))
-    {
+    let pts: Vec<(f64, f64)> = s.iter().zip(q3).filter(|&(&s, _)| s >= s_min).map(|(&s, &q)| (s, q)).collect();
+    if pts.iter().any(|&(s, q)| !(s > 0.0 && s.is_finite() && q.is_finite())) {
         bail!("fit_weibull_q3: sizes must be finite and > 0, Q3 finite");
     }
     // Linearised start.
-    let lin: Vec<(f64, f64)> = pts
-        .iter()
-        .filter(|&&(_, q)| q > 0.0 && q < 1.0)
-        .map(|&(s, q)| (s.ln(), (-(1.0 - q).ln()).ln()))
-        .collect();
+    let lin: Vec<(f64, f64)> =
+        pts.iter().filter(|&&(_, q)| q > 0.0 && q < 1.0).map(|&(s, q)| (s.ln(), (-(1.0 - q).ln()).ln())).collect();
     if lin.len() < 2 {
         bail!("fit_weibull_q3: fewer than 2 points with 0 < Q3 < 1 and s ≥ {s_min}");
     }
     let nl = lin.len() as f64;
-    let (mx, my) = (
-        lin.iter().map(|p| p.0).sum::<f64>() / nl,
-        lin.iter().map(|p| p.1).sum::<f64>() / nl,
-    );
+    let (mx, my) = (lin.iter().map(|p| p.0).sum::<f64>() / nl, lin.iter().map(|p| p.1).sum::<f64>() / nl);
     let sxx: f64 = lin.iter().map(|p| (p.0 - mx).powi(2)).sum();
     let sxy: f64 = lin.iter().map(|p| (p.0 - mx) * (p.1 - my)).sum();
     // Both are finite here (finite inputs), so plain comparisons suffice.
@@ -631,9 +564,7 @@ mod tests {
         let mut h = MassHistogram::new(LogBins::new(a, 1.0, 5).unwrap());
         let mut sample = vec![0.0; n_per];
         for _ in 0..n_real {
-            sample
-                .iter_mut()
-                .for_each(|m| *m = power_law(&mut rng, tau, a, 1.0));
+            sample.iter_mut().for_each(|m| *m = power_law(&mut rng, tau, a, 1.0));
             h.add_realization(&sample).unwrap();
         }
         assert_eq!(h.counts.iter().sum::<u64>(), (n_per * n_real) as u64);
@@ -644,11 +575,7 @@ mod tests {
             let mu = (n_per * n_real) as f64 * (cdf(d.m_hi[k]) - cdf(d.m_lo[k]));
             if mu >= 10.0 {
                 checked += 1;
-                assert!(
-                    (d.counts[k] - mu).abs() <= 4.0 * mu.sqrt(),
-                    "bin {k}: N = {}, μ = {mu}",
-                    d.counts[k]
-                );
+                assert!((d.counts[k] - mu).abs() <= 4.0 * mu.sqrt(), "bin {k}: N = {}, μ = {mu}", d.counts[k]);
                 let f_exp = mu / (n_real as f64 * (d.m_hi[k] - d.m_lo[k]));
                 assert!((d.density[k] - f_exp).abs() <= 4.0 * d.sigma[k].max(1e-300) + 1e-12);
             }
@@ -656,21 +583,13 @@ mod tests {
         assert!(checked >= 15, "only {checked} bins tested");
         // Per-fragment normalisation integrates to 1 (exactly, up to summation round-off).
         let p = h.density(Normalisation::PerFragment).unwrap();
-        let integral: f64 = (0..p.counts.len())
-            .map(|k| p.density[k] * (p.m_hi[k] - p.m_lo[k]))
-            .sum();
+        let integral: f64 = (0..p.counts.len()).map(|k| p.density[k] * (p.m_hi[k] - p.m_lo[k])).sum();
         assert!((integral - 1.0).abs() < 1e-12);
     }
 
     fn truth() -> AstromParams {
         // β = 0.99 as in the seed's 145 m/s fit; A set below from the sample size.
-        AstromParams {
-            amplitude: 1.0,
-            beta: 0.99,
-            tau: 5.0 / 3.0,
-            m0: 0.02,
-            m1: 0.08,
-        }
+        AstromParams { amplitude: 1.0, beta: 0.99, tau: 5.0 / 3.0, m0: 0.02, m1: 0.08 }
     }
 
     /// ∫_a^b F dm by composite Simpson in ln m (4000 panels: error ≪ 1e-8 relative).
@@ -695,9 +614,7 @@ mod tests {
         let mut p = truth();
         p.amplitude = 300.0;
         let n = bins.n_bins();
-        let counts: Vec<f64> = (0..n)
-            .map(|k| 10.0 * integral(&p, bins.edges[k], bins.edges[k + 1]))
-            .collect();
+        let counts: Vec<f64> = (0..n).map(|k| 10.0 * integral(&p, bins.edges[k], bins.edges[k + 1])).collect();
         let d = MassDensity {
             m_lo: bins.edges[..n].to_vec(),
             m_hi: bins.edges[1..].to_vec(),
@@ -709,22 +626,10 @@ mod tests {
             normalisation: Normalisation::PerRealization,
             n_realizations: 10,
         };
-        let start = AstromParams {
-            amplitude: 600.0,
-            beta: 0.9,
-            tau: 1.4,
-            m0: 0.04,
-            m1: 0.04,
-        };
+        let start = AstromParams { amplitude: 600.0, beta: 0.9, tau: 1.4, m0: 0.04, m1: 0.04 };
         let f = fit_astrom(&d, &start, None, &AstromFitOptions::default()).unwrap();
         let q = f.params;
-        for (got, want) in [
-            (q.amplitude, p.amplitude),
-            (q.beta, p.beta),
-            (q.tau, p.tau),
-            (q.m0, p.m0),
-            (q.m1, p.m1),
-        ] {
+        for (got, want) in [(q.amplitude, p.amplitude), (q.beta, p.beta), (q.tau, p.tau), (q.m0, p.m0), (q.m1, p.m1)] {
             assert!((got - want).abs() < 1e-6 * want, "{q:?}");
         }
         assert!(f.chi2 < 1e-8);
@@ -764,15 +669,8 @@ mod tests {
             h.add_realization(&sample).unwrap();
         }
         let d = h.density(Normalisation::PerRealization).unwrap();
-        let start = AstromParams {
-            amplitude: 2.0 * p.amplitude,
-            beta: 0.9,
-            tau: 1.5,
-            m0: 0.01,
-            m1: 0.15,
-        };
-        let (fixed, free) =
-            fit_astrom_fixed_and_free(&d, &start, &AstromFitOptions::default()).unwrap();
+        let start = AstromParams { amplitude: 2.0 * p.amplitude, beta: 0.9, tau: 1.5, m0: 0.01, m1: 0.15 };
+        let (fixed, free) = fit_astrom_fixed_and_free(&d, &start, &AstromFitOptions::default()).unwrap();
         for f in [&fixed, &free] {
             let (q, s) = (f.params, f.sigma);
             for (name, got, sd, want) in [
@@ -794,11 +692,7 @@ mod tests {
                 );
             }
             let nu = f.dof as f64;
-            assert!(
-                (f.chi2 - nu).abs() < 5.0 * (2.0 * nu).sqrt(),
-                "χ² {} ν {nu}",
-                f.chi2
-            );
+            assert!((f.chi2 - nu).abs() < 5.0 * (2.0 * nu).sqrt(), "χ² {} ν {nu}", f.chi2);
         }
         assert!(!free.tau_fixed && fixed.tau_fixed && free.sigma.tau > 0.0);
     }
@@ -823,10 +717,7 @@ mod tests {
         let q = |s: f64| 1.0 - (-(s / 0.75f64).powf(5.8)).exp();
         let exact: Vec<f64> = s.iter().map(|&s| q(s)).collect();
         let f = fit_weibull_q3(&s, &exact, 0.3).unwrap();
-        assert!(
-            (f.s_c - 0.75).abs() < 1e-8 && (f.k_s - 5.8).abs() < 1e-8,
-            "{f:?}"
-        );
+        assert!((f.s_c - 0.75).abs() < 1e-8 && (f.k_s - 5.8).abs() < 1e-8, "{f:?}");
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let noisy: Vec<f64> = exact
             .iter()

@@ -48,9 +48,7 @@ pub fn mass_moments(fragment_mass_kg: &[f64]) -> Result<MassMoments> {
         .enumerate()
         .filter(|&(i, _)| i != i_max)
         .map(|(_, &m)| m)
-        .fold(None, |acc: Option<f64>, m| {
-            Some(acc.map_or(m, |a| a.max(m)))
-        })
+        .fold(None, |acc: Option<f64>, m| Some(acc.map_or(m, |a| a.max(m))))
         .map(|m| m / total);
     Ok(MassMoments {
         n_fragments: fragment_mass_kg.len(),
@@ -75,27 +73,15 @@ pub fn mass_moment(fragment_mass_kg: &[f64], k: f64) -> Result<f64> {
     check_positive(fragment_mass_kg, "fragment_mass_kg")?;
     let total: f64 = fragment_mass_kg.iter().sum();
     let (i_max, _) = largest(fragment_mass_kg);
-    Ok(fragment_mass_kg
-        .iter()
-        .enumerate()
-        .filter(|&(i, _)| i != i_max)
-        .map(|(_, &m)| (m / total).powf(k))
-        .sum())
+    Ok(fragment_mass_kg.iter().enumerate().filter(|&(i, _)| i != i_max).map(|(_, &m)| (m / total).powf(k)).sum())
 }
 
 fn largest(m: &[f64]) -> (usize, f64) {
-    m.iter().copied().enumerate().fold(
-        (0, m[0]),
-        |best, (i, v)| if v > best.1 { (i, v) } else { best },
-    )
+    m.iter().copied().enumerate().fold((0, m[0]), |best, (i, v)| if v > best.1 { (i, v) } else { best })
 }
 
 fn moment_excluding(m: &[f64], total: f64, skip: usize, k: i32) -> f64 {
-    m.iter()
-        .enumerate()
-        .filter(|&(i, _)| i != skip)
-        .map(|(_, &v)| (v / total).powi(k))
-        .sum()
+    m.iter().enumerate().filter(|&(i, _)| i != skip).map(|(_, &v)| (v / total).powi(k)).sum()
 }
 
 #[cfg(test)]
@@ -138,10 +124,7 @@ mod tests {
     #[test]
     fn single_fragment_and_bad_input() {
         let m = mass_moments(&[3.0]).unwrap();
-        assert_eq!(
-            (m.m_max, m.m_second, m.m1, m.mean_mass),
-            (1.0, None, 0.0, None)
-        );
+        assert_eq!((m.m_max, m.m_second, m.m1, m.mean_mass), (1.0, None, 0.0, None));
         assert!(mass_moments(&[]).is_err());
         assert!(mass_moments(&[1.0, -1.0]).is_err());
         assert!(mass_moments(&[1.0, 0.0]).is_err());

@@ -52,18 +52,14 @@ pub fn tetra_volume_m3(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], d: &[f64; 3]) -
     let u = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
     let v = [c[0] - a[0], c[1] - a[1], c[2] - a[2]];
     let w = [d[0] - a[0], d[1] - a[1], d[2] - a[2]];
-    (u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0])
-        + u[2] * (v[0] * w[1] - v[1] * w[0]))
-        / 6.0
+    (u[0] * (v[1] * w[2] - v[2] * w[1]) - u[1] * (v[0] * w[2] - v[2] * w[0]) + u[2] * (v[0] * w[1] - v[1] * w[0])) / 6.0
 }
 
 /// A rounding-error bound for [`tetra_volume_m3`]: a tetrahedron whose |volume| is below it has
 /// no reliable orientation. The determinant of three vectors is computed with about a dozen
 /// roundings, each at most ε·|u||v||w|; 64ε leaves a wide margin.
 fn volume_noise_m3(a: &[f64; 3], b: &[f64; 3], c: &[f64; 3], d: &[f64; 3]) -> f64 {
-    let n = |p: &[f64; 3]| {
-        ((p[0] - a[0]).powi(2) + (p[1] - a[1]).powi(2) + (p[2] - a[2]).powi(2)).sqrt()
-    };
+    let n = |p: &[f64; 3]| ((p[0] - a[0]).powi(2) + (p[1] - a[1]).powi(2) + (p[2] - a[2]).powi(2)).sqrt();
     64.0 * f64::EPSILON * n(b) * n(c) * n(d) / 6.0
 }
 
@@ -82,29 +78,13 @@ fn bounding_box(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
 fn check_input(points_m: &[[f64; 3]]) -> Result<([f64; 3], f64), SpecimenError> {
     if points_m.len() < 5 {
         // Qhull's 4D lifted hull needs five points for an initial simplex.
-        return Err(SpecimenError::invalid(
-            "points_m",
-            format!("{} points", points_m.len()),
-            "at least 5 points",
-        ));
+        return Err(SpecimenError::invalid("points_m", format!("{} points", points_m.len()), "at least 5 points"));
     }
     if points_m.len() > u32::MAX as usize {
-        return Err(SpecimenError::invalid(
-            "points_m",
-            format!("{} points", points_m.len()),
-            "at most u32::MAX",
-        ));
+        return Err(SpecimenError::invalid("points_m", format!("{} points", points_m.len()), "at most u32::MAX"));
     }
-    if let Some((k, p)) = points_m
-        .iter()
-        .enumerate()
-        .find(|(_, p)| !p.iter().all(|c| c.is_finite()))
-    {
-        return Err(SpecimenError::invalid(
-            "points_m",
-            format!("points_m[{k}] = {p:?}"),
-            "finite coordinates",
-        ));
+    if let Some((k, p)) = points_m.iter().enumerate().find(|(_, p)| !p.iter().all(|c| c.is_finite())) {
+        return Err(SpecimenError::invalid("points_m", format!("points_m[{k}] = {p:?}"), "finite coordinates"));
     }
     let (lo, hi) = bounding_box(points_m);
     let ext = [hi[0] - lo[0], hi[1] - lo[1], hi[2] - lo[2]];
@@ -118,11 +98,7 @@ fn check_input(points_m: &[[f64; 3]]) -> Result<([f64; 3], f64), SpecimenError> 
             "a three-dimensional point set (smallest extent > 1e-6 of the largest)",
         ));
     }
-    let centre = [
-        0.5 * (lo[0] + hi[0]),
-        0.5 * (lo[1] + hi[1]),
-        0.5 * (lo[2] + hi[2]),
-    ];
+    let centre = [0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])];
     Ok((centre, extent))
 }
 
@@ -133,19 +109,12 @@ pub fn delaunay(points_m: &[[f64; 3]], seed: u64) -> Result<Triangulation, Speci
     let mut last_problem = String::new();
     for (level, &lift_jitter) in LIFT_JITTER_LEVELS.iter().enumerate() {
         // A fresh stream per level, so a given level's perturbation does not depend on earlier tries.
-        let mut rng =
-            ChaCha8Rng::seed_from_u64(seed ^ (level as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
-        let dh: Vec<f64> = (0..points_m.len())
-            .map(|_| lift_jitter * (2.0 * rng.random::<f64>() - 1.0))
-            .collect();
+        let mut rng = ChaCha8Rng::seed_from_u64(seed ^ (level as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15));
+        let dh: Vec<f64> = (0..points_m.len()).map(|_| lift_jitter * (2.0 * rng.random::<f64>() - 1.0)).collect();
         match triangulate_once(points_m, &dh, centre, extent) {
             Ok(tetrahedra) => {
                 let edges = edges_of(&tetrahedra);
-                return Ok(Triangulation {
-                    tetrahedra,
-                    edges,
-                    lift_jitter,
-                });
+                return Ok(Triangulation { tetrahedra, edges, lift_jitter });
             }
             Err(problem) => last_problem = problem,
         }
@@ -158,22 +127,13 @@ pub fn delaunay(points_m: &[[f64; 3]], seed: u64) -> Result<Triangulation, Speci
 
 /// One Qhull run on points assumed in general position. Returns a description of the first
 /// problem found, so that the caller can retry with more jitter.
-fn triangulate_once(
-    points: &[[f64; 3]],
-    dh: &[f64],
-    centre: [f64; 3],
-    extent: f64,
-) -> Result<Vec<[u32; 4]>, String> {
+fn triangulate_once(points: &[[f64; 3]], dh: &[f64], centre: [f64; 3], extent: f64) -> Result<Vec<[u32; 4]>, String> {
     // Lift to the paraboloid in coordinates centred and scaled to O(1), one scale for all axes
     // (module doc), which keeps Qhull's roundoff estimates meaningful.
     let s = 2.0 / extent;
     let mut coords = Vec::with_capacity(points.len() * 4);
     for (p, h) in points.iter().zip(dh) {
-        let q = [
-            (p[0] - centre[0]) * s,
-            (p[1] - centre[1]) * s,
-            (p[2] - centre[2]) * s,
-        ];
+        let q = [(p[0] - centre[0]) * s, (p[1] - centre[1]) * s, (p[2] - centre[2]) * s];
         coords.extend_from_slice(&q);
         coords.push(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + h);
     }
@@ -198,18 +158,13 @@ fn triangulate_once(
             .map(|v| v.index(&qh).ok_or("a vertex that is not an input point"))
             .collect::<Result<_, _>>()?;
         if !f.simplicial() || idx.len() != 4 {
-            return Err(format!(
-                "a non-simplicial Delaunay region with {} vertices",
-                idx.len()
-            ));
+            return Err(format!("a non-simplicial Delaunay region with {} vertices", idx.len()));
         }
         let mut t = [idx[0] as u32, idx[1] as u32, idx[2] as u32, idx[3] as u32];
         let [a, b, c, d] = t.map(|k| &points[k as usize]);
         let v = tetra_volume_m3(a, b, c, d);
         if v.abs() <= volume_noise_m3(a, b, c, d) {
-            return Err(format!(
-                "a numerically flat tetrahedron {t:?} (volume {v:e} m³)"
-            ));
+            return Err(format!("a numerically flat tetrahedron {t:?} (volume {v:e} m³)"));
         }
         if v < 0.0 {
             t.swap(2, 3);
@@ -220,9 +175,7 @@ fn triangulate_once(
         tets.push(t);
     }
     if let Some(k) = seen.iter().position(|s| !s) {
-        return Err(format!(
-            "point {k} is in no tetrahedron (duplicate or coincident point?)"
-        ));
+        return Err(format!("point {k} is in no tetrahedron (duplicate or coincident point?)"));
     }
     // Qhull's facet order is deterministic for identical input; sorting makes the output
     // independent of it anyway (vertex order inside a quad is kept, it carries the orientation).
@@ -250,30 +203,20 @@ pub fn edges_of(tetrahedra: &[[u32; 4]]) -> Vec<[u32; 2]> {
 pub fn convex_hull_volume_m3(points_m: &[[f64; 3]]) -> Result<f64, SpecimenError> {
     check_input(points_m)?;
     let n = points_m.len() as f64;
-    let c = points_m.iter().fold([0.0; 3], |acc, p| {
-        [acc[0] + p[0] / n, acc[1] + p[1] / n, acc[2] + p[2] / n]
-    });
+    let c = points_m.iter().fold([0.0; 3], |acc, p| [acc[0] + p[0] / n, acc[1] + p[1] / n, acc[2] + p[2] / n]);
     let qh = qhull::Qh::builder()
         .triangulate(true)
         .build_from_iter(points_m.iter().map(|p| *p))
         .map_err(|e| SpecimenError::Delaunay(format!("qhull convex hull: {e}")))?;
     let mut vol = 0.0;
     for f in qh.facets() {
-        let verts = f
-            .vertices()
-            .ok_or_else(|| SpecimenError::Delaunay("hull facet without vertices".into()))?;
+        let verts = f.vertices().ok_or_else(|| SpecimenError::Delaunay("hull facet without vertices".into()))?;
         let idx: Vec<usize> = verts
             .iter()
-            .map(|v| {
-                v.index(&qh)
-                    .ok_or_else(|| SpecimenError::Delaunay("hull vertex not an input point".into()))
-            })
+            .map(|v| v.index(&qh).ok_or_else(|| SpecimenError::Delaunay("hull vertex not an input point".into())))
             .collect::<Result<_, _>>()?;
         if idx.len() != 3 {
-            return Err(SpecimenError::Delaunay(format!(
-                "hull facet with {} vertices after 'Qt'",
-                idx.len()
-            )));
+            return Err(SpecimenError::Delaunay(format!("hull facet with {} vertices after 'Qt'", idx.len())));
         }
         vol += tetra_volume_m3(&c, &points_m[idx[0]], &points_m[idx[1]], &points_m[idx[2]]).abs();
     }
@@ -316,26 +259,16 @@ mod tests {
         let t = delaunay(&pts, 7).unwrap();
         let exact = ((n - 1) as f64 * a).powi(3);
         let v = volumes(&t, &pts);
-        assert!(
-            v.iter().all(|&x| x > 0.0),
-            "min volume {:e}",
-            v.iter().cloned().fold(f64::INFINITY, f64::min)
-        );
+        assert!(v.iter().all(|&x| x > 0.0), "min volume {:e}", v.iter().cloned().fold(f64::INFINITY, f64::min));
         let sum: f64 = v.iter().sum();
-        assert!(
-            (sum - exact).abs() <= 1e-9 * exact,
-            "sum {sum:e} vs {exact:e}"
-        );
+        assert!((sum - exact).abs() <= 1e-9 * exact, "sum {sum:e} vs {exact:e}");
         // Each cell is triangulated on its own 8 corners (the perturbation refines the Delaunay
         // subdivision into cubes), with 5 or 6 tetrahedra: volumes a³/6 (corner or Kuhn
         // tetrahedra) or a³/3 (the central one of a 5-split).
         let cells = (n - 1).pow(3);
         assert!(t.tetrahedra.len() >= 5 * cells && t.tetrahedra.len() <= 6 * cells);
         let a3 = a * a * a;
-        assert!(
-            v.iter()
-                .all(|&x| (x - a3 / 6.0).abs() < 1e-12 * a3 || (x - a3 / 3.0).abs() < 1e-12 * a3)
-        );
+        assert!(v.iter().all(|&x| (x - a3 / 6.0).abs() < 1e-12 * a3 || (x - a3 / 3.0).abs() < 1e-12 * a3));
         // Edges: the 3n²(n−1) lattice edges must all be present (they are Delaunay edges of the
         // lattice whatever the tie-breaking); beyond them only face/body diagonals of one cell.
         let axis_edges = 3 * n * n * (n - 1);
@@ -360,13 +293,8 @@ mod tests {
         assert_eq!(missing, 0, "of {axis_edges} lattice edges");
         for &[i, j] in &t.edges {
             assert!(i < j);
-            let d2: f64 = (0..3)
-                .map(|c| (pts[i as usize][c] - pts[j as usize][c]).powi(2))
-                .sum();
-            assert!(
-                d2 <= 3.0 * a * a * (1.0 + 1e-9),
-                "edge longer than a body diagonal"
-            );
+            let d2: f64 = (0..3).map(|c| (pts[i as usize][c] - pts[j as usize][c]).powi(2)).sum();
+            assert!(d2 <= 3.0 * a * a * (1.0 + 1e-9), "edge longer than a body diagonal");
         }
         assert!(t.edges.windows(2).all(|w| w[0] < w[1]));
     }
@@ -392,10 +320,7 @@ mod tests {
         assert!(v.iter().all(|&x| x > 0.0));
         let hull = convex_hull_volume_m3(&pts).unwrap();
         let sum: f64 = v.iter().sum();
-        assert!(
-            (sum - hull).abs() <= 1e-9 * hull,
-            "sum {sum:e} vs hull {hull:e}"
-        );
+        assert!((sum - hull).abs() <= 1e-9 * hull, "sum {sum:e} vs hull {hull:e}");
         // Sanity of the independent hull volume: inscribed polyhedron, a little under 4/3πr³
         // (for 300 well-spread points the deficit is about 1%).
         let ball = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
@@ -413,20 +338,14 @@ mod tests {
         nan[5][1] = f64::NAN;
         let e = delaunay(&nan, 3).unwrap_err().to_string();
         assert!(e.contains("points_m[5]"), "{e}");
-        let flat: Vec<[f64; 3]> = (0..25)
-            .map(|k| [(k % 5) as f64, (k / 5) as f64, 0.0])
-            .collect();
+        let flat: Vec<[f64; 3]> = (0..25).map(|k| [(k % 5) as f64, (k / 5) as f64, 0.0]).collect();
         assert!(delaunay(&flat, 3).is_err());
         let mut dup = pts.clone();
         dup.push(pts[10]);
         // A coincident pair cannot both be Delaunay vertices without a degenerate tet at small
         // jitter; whatever happens must be a clean Ok with every point used, or an Err.
         if let Ok(t) = delaunay(&dup, 3) {
-            assert!(
-                t.tetrahedra
-                    .iter()
-                    .any(|q| q.contains(&(dup.len() as u32 - 1)))
-            );
+            assert!(t.tetrahedra.iter().any(|q| q.contains(&(dup.len() as u32 - 1))));
         }
     }
 
@@ -438,9 +357,7 @@ mod tests {
     fn poisson_points_have_the_miles_mean_degree() {
         use rand::{Rng, SeedableRng};
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(21);
-        let pts: Vec<[f64; 3]> = (0..8000)
-            .map(|_| [rng.random(), rng.random(), rng.random()])
-            .collect();
+        let pts: Vec<[f64; 3]> = (0..8000).map(|_| [rng.random(), rng.random(), rng.random()]).collect();
         let t = delaunay(&pts, 0).unwrap();
         assert_eq!(t.lift_jitter, 1e-10, "random input needs no escalation");
         let mut deg = vec![0usize; pts.len()];
@@ -448,16 +365,10 @@ mod tests {
             deg[i as usize] += 1;
             deg[j as usize] += 1;
         }
-        let inner: Vec<usize> = (0..pts.len())
-            .filter(|&k| pts[k].iter().all(|&c| c > 0.2 && c < 0.8))
-            .collect();
+        let inner: Vec<usize> = (0..pts.len()).filter(|&k| pts[k].iter().all(|&c| c > 0.2 && c < 0.8)).collect();
         let mean = inner.iter().map(|&k| deg[k] as f64).sum::<f64>() / inner.len() as f64;
         let miles = 2.0 + 48.0 * std::f64::consts::PI.powi(2) / 35.0;
-        assert!(
-            (mean - miles).abs() < 0.4,
-            "mean degree {mean} vs {miles} over {} vertices",
-            inner.len()
-        );
+        assert!((mean - miles).abs() < 0.4, "mean degree {mean} vs {miles} over {} vertices", inner.len());
         let hull = convex_hull_volume_m3(&pts).unwrap();
         let sum: f64 = volumes(&t, &pts).iter().sum();
         assert!((sum - hull).abs() <= 1e-9 * hull);

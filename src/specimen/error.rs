@@ -6,50 +6,27 @@ use std::fmt;
 #[derive(Debug)]
 pub enum SpecimenError {
     /// A parameter or input array entry outside its allowed range.
-    InvalidParameter {
-        field: String,
-        value: String,
-        allowed: String,
-    },
+    InvalidParameter { field: String, value: String, allowed: String },
     /// Qhull failed, or its output was unusable (a point missing, a degenerate tetrahedron).
     Delaunay(String),
     /// File system error, with the path.
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
+    Io { path: String, source: std::io::Error },
     /// The file is not a valid specimen file (truncated, corrupted, wrong schema).
     Format { path: String, reason: String },
     /// The content hash stored in the file does not match the data read back.
-    HashMismatch {
-        path: String,
-        stored: String,
-        computed: String,
-    },
+    HashMismatch { path: String, stored: String, computed: String },
 }
 
 impl SpecimenError {
-    pub fn invalid(
-        field: impl Into<String>,
-        value: impl Into<String>,
-        allowed: impl Into<String>,
-    ) -> Self {
-        Self::InvalidParameter {
-            field: field.into(),
-            value: value.into(),
-            allowed: allowed.into(),
-        }
+    pub fn invalid(field: impl Into<String>, value: impl Into<String>, allowed: impl Into<String>) -> Self {
+        Self::InvalidParameter { field: field.into(), value: value.into(), allowed: allowed.into() }
     }
 }
 
 impl fmt::Display for SpecimenError {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
-            Self::InvalidParameter {
-                field,
-                value,
-                allowed,
-            } => {
+            Self::InvalidParameter { field, value, allowed } => {
                 write!(f, "invalid {field}: {value} (allowed: {allowed})")
             }
             Self::Delaunay(m) => write!(f, "Delaunay triangulation failed: {m}"),
@@ -57,11 +34,7 @@ impl fmt::Display for SpecimenError {
             Self::Format { path, reason } => {
                 write!(f, "{path}: not a valid specimen file: {reason}")
             }
-            Self::HashMismatch {
-                path,
-                stored,
-                computed,
-            } => write!(
+            Self::HashMismatch { path, stored, computed } => write!(
                 f,
                 "{path}: content hash mismatch (stored {stored}, computed {computed}): the data are corrupted"
             ),

@@ -107,8 +107,7 @@ fn hash_string(h: u64) -> String {
 }
 
 fn field(name: &str, ty: DataType, unit: &str) -> Field {
-    Field::new(name, ty, false)
-        .with_metadata(HashMap::from([("unit".to_string(), unit.to_string())]))
+    Field::new(name, ty, false).with_metadata(HashMap::from([("unit".to_string(), unit.to_string())]))
 }
 
 fn schema_metadata(meta: &SpecimenMeta, hash: u64, table: &str) -> HashMap<String, String> {
@@ -122,17 +121,11 @@ fn schema_metadata(meta: &SpecimenMeta, hash: u64, table: &str) -> HashMap<Strin
 }
 
 fn io_err(path: &Path, source: std::io::Error) -> SpecimenError {
-    SpecimenError::Io {
-        path: path.display().to_string(),
-        source,
-    }
+    SpecimenError::Io { path: path.display().to_string(), source }
 }
 
 fn format_err(path: &Path, reason: impl Into<String>) -> SpecimenError {
-    SpecimenError::Format {
-        path: path.display().to_string(),
-        reason: reason.into(),
-    }
+    SpecimenError::Format { path: path.display().to_string(), reason: reason.into() }
 }
 
 fn write_batch(path: &Path, batch: &RecordBatch) -> Result<(), SpecimenError> {
@@ -141,18 +134,12 @@ fn write_batch(path: &Path, batch: &RecordBatch) -> Result<(), SpecimenError> {
     let opts = IpcWriteOptions::default()
         .try_with_compression(Some(CompressionType::ZSTD))
         .map_err(|e| format_err(path, e.to_string()))?;
-    let mut w =
-        FileWriter::try_new_with_options(std::io::BufWriter::new(file), batch.schema_ref(), opts)
-            .map_err(|e| format_err(path, e.to_string()))?;
-    w.write(batch)
+    let mut w = FileWriter::try_new_with_options(std::io::BufWriter::new(file), batch.schema_ref(), opts)
         .map_err(|e| format_err(path, e.to_string()))?;
+    w.write(batch).map_err(|e| format_err(path, e.to_string()))?;
     w.finish().map_err(|e| format_err(path, e.to_string()))?;
-    let inner = w
-        .into_inner()
-        .map_err(|e| format_err(path, e.to_string()))?;
-    let file = inner
-        .into_inner()
-        .map_err(|e| io_err(&tmp, e.into_error()))?;
+    let inner = w.into_inner().map_err(|e| format_err(path, e.to_string()))?;
+    let file = inner.into_inner().map_err(|e| io_err(&tmp, e.into_error()))?;
     file.sync_all().map_err(|e| io_err(&tmp, e))?;
     std::fs::rename(&tmp, path).map_err(|e| io_err(path, e))
 }
@@ -172,17 +159,12 @@ pub fn write_specimen(dir: &Path, s: &Specimen, meta: &SpecimenMeta) -> Result<u
         ],
         schema_metadata(meta, hash, "particles"),
     ));
-    let col = |a: usize| {
-        Arc::new(Float64Array::from_iter_values(s.pos_m.iter().map(|p| p[a]))) as ArrayRef
-    };
+    let col = |a: usize| Arc::new(Float64Array::from_iter_values(s.pos_m.iter().map(|p| p[a]))) as ArrayRef;
     let radius = Arc::new(Float64Array::from(s.radius_m.clone())) as ArrayRef;
     let pbatch = RecordBatch::try_new(pschema, vec![radius, col(0), col(1), col(2)])
         .map_err(|e| format_err(dir, e.to_string()))?;
 
-    let mut fields = vec![
-        field("i", DataType::UInt32, "index"),
-        field("j", DataType::UInt32, "index"),
-    ];
+    let mut fields = vec![field("i", DataType::UInt32, "index"), field("j", DataType::UInt32, "index")];
     let mut cols: Vec<ArrayRef> = vec![
         Arc::new(UInt32Array::from_iter_values(s.beams.iter().map(|b| b[0]))),
         Arc::new(UInt32Array::from_iter_values(s.beams.iter().map(|b| b[1]))),
@@ -195,10 +177,7 @@ pub fn write_specimen(dir: &Path, s: &Specimen, meta: &SpecimenMeta) -> Result<u
         fields.push(field("bending_threshold_rad", DataType::Float64, "rad"));
         cols.push(Arc::new(Float64Array::from(t.clone())));
     }
-    let bschema = Arc::new(Schema::new_with_metadata(
-        fields,
-        schema_metadata(meta, hash, "beams"),
-    ));
+    let bschema = Arc::new(Schema::new_with_metadata(fields, schema_metadata(meta, hash, "beams")));
     let bbatch = RecordBatch::try_new(bschema, cols).map_err(|e| format_err(dir, e.to_string()))?;
 
     write_batch(&dir.join(PARTICLES_FILE), &pbatch)?;
@@ -217,29 +196,18 @@ struct Table {
 /// Reads every batch of one IPC file. Arrow's reader validates the flatbuffers and returns
 /// errors; the `catch_unwind` is a second line of defence so that a decoder bug on hostile bytes
 /// still becomes an `Err`, never a panic of the caller.
-fn read_table(
-    path: &Path,
-    expect: &[(&str, DataType, &str, bool)],
-) -> Result<Table, SpecimenError> {
+fn read_table(path: &Path, expect: &[(&str, DataType, &str, bool)]) -> Result<Table, SpecimenError> {
     let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
     let result = std::panic::catch_unwind(|| -> Result<Table, String> {
-        let reader =
-            FileReader::try_new(std::io::Cursor::new(&bytes), None).map_err(|e| e.to_string())?;
+        let reader = FileReader::try_new(std::io::Cursor::new(&bytes), None).map_err(|e| e.to_string())?;
         let schema = reader.schema();
-        let mut t = Table {
-            metadata: schema.metadata().clone(),
-            f64_cols: HashMap::new(),
-            u32_cols: HashMap::new(),
-            rows: 0,
-        };
+        let mut t =
+            Table { metadata: schema.metadata().clone(), f64_cols: HashMap::new(), u32_cols: HashMap::new(), rows: 0 };
         for &(name, ref ty, unit, required) in expect {
             match schema.field_with_name(name) {
                 Ok(f) => {
                     if f.data_type() != ty {
-                        return Err(format!(
-                            "column {name} has type {}, expected {ty}",
-                            f.data_type()
-                        ));
+                        return Err(format!("column {name} has type {}, expected {ty}", f.data_type()));
                     }
                     if f.metadata().get("unit").map(String::as_str) != Some(unit) {
                         return Err(format!(
@@ -252,11 +220,7 @@ fn read_table(
                 Err(_) => return Err(format!("missing column {name}")),
             }
         }
-        if let Some(f) = schema
-            .fields()
-            .iter()
-            .find(|f| !expect.iter().any(|e| e.0 == f.name()))
-        {
+        if let Some(f) = schema.fields().iter().find(|f| !expect.iter().any(|e| e.0 == f.name())) {
             return Err(format!("unexpected column {}", f.name()));
         }
         for batch in reader {
@@ -268,15 +232,9 @@ fn read_table(
                     return Err(format!("column {} has nulls", f.name()));
                 }
                 if let Some(a) = c.as_any().downcast_ref::<Float64Array>() {
-                    t.f64_cols
-                        .entry(f.name().clone())
-                        .or_default()
-                        .extend_from_slice(a.values());
+                    t.f64_cols.entry(f.name().clone()).or_default().extend_from_slice(a.values());
                 } else if let Some(a) = c.as_any().downcast_ref::<UInt32Array>() {
-                    t.u32_cols
-                        .entry(f.name().clone())
-                        .or_default()
-                        .extend_from_slice(a.values());
+                    t.u32_cols.entry(f.name().clone()).or_default().extend_from_slice(a.values());
                 } else {
                     return Err(format!("column {} has an unsupported array type", f.name()));
                 }
@@ -287,10 +245,7 @@ fn read_table(
     match result {
         Ok(Ok(t)) => Ok(t),
         Ok(Err(reason)) => Err(format_err(path, reason)),
-        Err(_) => Err(format_err(
-            path,
-            "the Arrow decoder panicked on these bytes",
-        )),
+        Err(_) => Err(format_err(path, "the Arrow decoder panicked on these bytes")),
     }
 }
 
@@ -319,13 +274,7 @@ pub fn read_specimen(dir: &Path) -> Result<SpecimenFile, SpecimenError> {
     )?;
     for (t, path, name) in [(&p, &ppath, "particles"), (&b, &bpath, "beams")] {
         if t.metadata.get(KEY_TABLE).map(String::as_str) != Some(name) {
-            return Err(format_err(
-                path,
-                format!(
-                    "{KEY_TABLE} is {:?}, expected {name:?}",
-                    t.metadata.get(KEY_TABLE)
-                ),
-            ));
+            return Err(format_err(path, format!("{KEY_TABLE} is {:?}, expected {name:?}", t.metadata.get(KEY_TABLE))));
         }
     }
     for key in [KEY_VERSION, KEY_SEED, KEY_PARAMS, KEY_HASH] {
@@ -336,51 +285,32 @@ pub fn read_specimen(dir: &Path) -> Result<SpecimenFile, SpecimenError> {
         if a != c {
             return Err(format_err(
                 &bpath,
-                format!(
-                    "metadata {key} differs from {}: the two files are not a pair",
-                    ppath.display()
-                ),
+                format!("metadata {key} differs from {}: the two files are not a pair", ppath.display()),
             ));
         }
     }
     let md = &p.metadata;
-    let format_version: u32 = md[KEY_VERSION]
-        .parse()
-        .map_err(|_| format_err(&ppath, format!("bad {KEY_VERSION} {:?}", md[KEY_VERSION])))?;
+    let format_version: u32 =
+        md[KEY_VERSION].parse().map_err(|_| format_err(&ppath, format!("bad {KEY_VERSION} {:?}", md[KEY_VERSION])))?;
     if format_version != FORMAT_VERSION {
-        return Err(format_err(
-            &ppath,
-            format!("format version {format_version}, this build reads {FORMAT_VERSION}"),
-        ));
+        return Err(format_err(&ppath, format!("format version {format_version}, this build reads {FORMAT_VERSION}")));
     }
-    let seed: u64 = md[KEY_SEED]
-        .parse()
-        .map_err(|_| format_err(&ppath, format!("bad {KEY_SEED} {:?}", md[KEY_SEED])))?;
-    let build_params: serde_json::Value = serde_json::from_str(&md[KEY_PARAMS])
-        .map_err(|e| format_err(&ppath, format!("bad {KEY_PARAMS}: {e}")))?;
+    let seed: u64 =
+        md[KEY_SEED].parse().map_err(|_| format_err(&ppath, format!("bad {KEY_SEED} {:?}", md[KEY_SEED])))?;
+    let build_params: serde_json::Value =
+        serde_json::from_str(&md[KEY_PARAMS]).map_err(|e| format_err(&ppath, format!("bad {KEY_PARAMS}: {e}")))?;
     let stored = md[KEY_HASH].clone();
 
     let take = |t: &mut Table, k: &str| t.f64_cols.remove(k).unwrap_or_default();
-    let (r, x, y, z) = (
-        take(&mut p, "radius_m"),
-        take(&mut p, "x_m"),
-        take(&mut p, "y_m"),
-        take(&mut p, "z_m"),
-    );
+    let (r, x, y, z) = (take(&mut p, "radius_m"), take(&mut p, "x_m"), take(&mut p, "y_m"), take(&mut p, "z_m"));
     let i = b.u32_cols.remove("i").unwrap_or_default();
     let j = b.u32_cols.remove("j").unwrap_or_default();
     let has = |t: &Table, k: &str| t.f64_cols.contains_key(k);
     let strain_threshold = has(&b, "strain_threshold").then(|| take(&mut b, "strain_threshold"));
-    let bending_threshold_rad =
-        has(&b, "bending_threshold_rad").then(|| take(&mut b, "bending_threshold_rad"));
+    let bending_threshold_rad = has(&b, "bending_threshold_rad").then(|| take(&mut b, "bending_threshold_rad"));
     let specimen = Specimen {
         radius_m: r,
-        pos_m: x
-            .iter()
-            .zip(&y)
-            .zip(&z)
-            .map(|((a, b), c)| [*a, *b, *c])
-            .collect(),
+        pos_m: x.iter().zip(&y).zip(&z).map(|((a, b), c)| [*a, *b, *c]).collect(),
         beams: i.iter().zip(&j).map(|(a, b)| [*a, *b]).collect(),
         strain_threshold,
         bending_threshold_rad,
@@ -398,15 +328,8 @@ pub fn read_specimen(dir: &Path) -> Result<SpecimenFile, SpecimenError> {
     }
     // The hash matched, so these data are what was written; validate anyway, since a file made
     // by another tool with a correct hash could still hold out-of-range beam ends.
-    specimen
-        .validate()
-        .map_err(|e| format_err(dir, e.to_string()))?;
-    Ok(SpecimenFile {
-        specimen,
-        meta: SpecimenMeta { seed, build_params },
-        format_version,
-        content_hash: computed,
-    })
+    specimen.validate().map_err(|e| format_err(dir, e.to_string()))?;
+    Ok(SpecimenFile { specimen, meta: SpecimenMeta { seed, build_params }, format_version, content_hash: computed })
 }
 
 #[cfg(test)]
@@ -417,10 +340,7 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
 
     fn tmpdir(name: &str) -> PathBuf {
-        let d = std::env::temp_dir().join(format!(
-            "sonofrag-specimen-test-{}-{name}",
-            std::process::id()
-        ));
+        let d = std::env::temp_dir().join(format!("sonofrag-specimen-test-{}-{name}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         d
     }
@@ -428,30 +348,12 @@ mod tests {
     fn sample(with_thresholds: bool) -> Specimen {
         let mut rng = ChaCha8Rng::seed_from_u64(8);
         let n = 500;
-        let radius_m = (0..n)
-            .map(|_| {
-                if rng.random_bool(0.5) {
-                    0.25e-3
-                } else {
-                    0.2375e-3
-                }
-            })
-            .collect();
+        let radius_m = (0..n).map(|_| if rng.random_bool(0.5) { 0.25e-3 } else { 0.2375e-3 }).collect();
         // Random bit patterns in the mantissa: a round trip must preserve every bit.
-        let pos_m = (0..n)
-            .map(|_| [0; 3].map(|_: i32| (rng.random::<f64>() - 0.5) * 1.6e-2))
-            .collect();
-        let beams: Vec<[u32; 2]> = (0..2000)
-            .map(|k| [k % n as u32, (k * 7 + 1) % n as u32])
-            .filter(|[a, b]| a != b)
-            .collect();
-        let mut s = Specimen {
-            radius_m,
-            pos_m,
-            beams,
-            strain_threshold: None,
-            bending_threshold_rad: None,
-        };
+        let pos_m = (0..n).map(|_| [0; 3].map(|_: i32| (rng.random::<f64>() - 0.5) * 1.6e-2)).collect();
+        let beams: Vec<[u32; 2]> =
+            (0..2000).map(|k| [k % n as u32, (k * 7 + 1) % n as u32]).filter(|[a, b]| a != b).collect();
+        let mut s = Specimen { radius_m, pos_m, beams, strain_threshold: None, bending_threshold_rad: None };
         if with_thresholds {
             let t = draw_thresholds(s.n_beams(), 4, 0.02, 0.0524, 3.0).unwrap();
             s.strain_threshold = Some(t.strain);
@@ -512,11 +414,7 @@ mod tests {
         let s = sample(true);
         let mut t = s.clone();
         t.pos_m[17][1] = f64::from_bits(t.pos_m[17][1].to_bits() ^ 1);
-        assert_ne!(
-            content_hash(&s),
-            content_hash(&t),
-            "one ulp must change the hash"
-        );
+        assert_ne!(content_hash(&s), content_hash(&t), "one ulp must change the hash");
     }
 
     #[test]
@@ -528,19 +426,7 @@ mod tests {
             let path = dir.join(name);
             let full = std::fs::read(&path).unwrap();
             let n = full.len();
-            for cut in [
-                0,
-                1,
-                6,
-                8,
-                64,
-                n / 4,
-                n / 2,
-                3 * n / 4,
-                n - 16,
-                n - 6,
-                n - 1,
-            ] {
+            for cut in [0, 1, 6, 8, 64, n / 4, n / 2, 3 * n / 4, n - 16, n - 6, n - 1] {
                 std::fs::write(&path, &full[..cut]).unwrap();
                 let r = read_specimen(&dir);
                 assert!(r.is_err(), "{name} cut at {cut} of {n} was accepted");

@@ -37,25 +37,13 @@ impl LatticeParams {
     pub fn validate(&self) -> Result<(), SpecimenError> {
         if self.n_per_side == 0 || self.n_per_side > 1600 {
             // 1600³ ≈ 4.1e9 would overflow the u32 particle index.
-            return Err(SpecimenError::invalid(
-                "n_per_side",
-                self.n_per_side.to_string(),
-                "1..=1600",
-            ));
+            return Err(SpecimenError::invalid("n_per_side", self.n_per_side.to_string(), "1..=1600"));
         }
         if !(self.d1_m.is_finite() && self.d1_m > 0.0) {
-            return Err(SpecimenError::invalid(
-                "d1_m",
-                self.d1_m.to_string(),
-                "finite and > 0",
-            ));
+            return Err(SpecimenError::invalid("d1_m", self.d1_m.to_string(), "finite and > 0"));
         }
         if !(self.d2_over_d1 > 0.0 && self.d2_over_d1 <= 1.0) {
-            return Err(SpecimenError::invalid(
-                "d2_over_d1",
-                self.d2_over_d1.to_string(),
-                "(0, 1]",
-            ));
+            return Err(SpecimenError::invalid("d2_over_d1", self.d2_over_d1.to_string(), "(0, 1]"));
         }
         if !(self.spacing_m.is_finite() && self.spacing_m >= self.d1_m) {
             return Err(SpecimenError::invalid(
@@ -83,8 +71,7 @@ pub fn cubic_lattice(p: &LatticeParams) -> Result<Specimen, SpecimenError> {
     for i in 0..n {
         for j in 0..n {
             for k in 0..n {
-                s.pos_m
-                    .push([i, j, k].map(|c| c as f64 * p.spacing_m - half));
+                s.pos_m.push([i, j, k].map(|c| c as f64 * p.spacing_m - half));
                 s.radius_m.push(if rng.random_bool(0.5) { r1 } else { r2 });
             }
         }
@@ -99,10 +86,7 @@ pub enum TrimRegion {
     /// A sphere of diameter D (model.md §7 step 7: D = 16 mm).
     Sphere { centre_m: [f64; 3], diameter_m: f64 },
     /// An axis-aligned box, e.g. the 16×8×8 mm calibration bar of model.md §7.
-    Box {
-        centre_m: [f64; 3],
-        size_m: [f64; 3],
-    },
+    Box { centre_m: [f64; 3], size_m: [f64; 3] },
 }
 
 /// Which part of a particle must lie inside the region for it to be kept.
@@ -118,47 +102,24 @@ pub enum Containment {
 /// Keeps the particles inside `region` and the beams between kept particles, reindexed in the
 /// original order; thresholds follow their beams. Also returns, for each kept particle, its index
 /// in the input (so callers can carry other per-particle data along).
-pub fn trim(
-    s: &Specimen,
-    region: &TrimRegion,
-    rule: Containment,
-) -> Result<(Specimen, Vec<u32>), SpecimenError> {
+pub fn trim(s: &Specimen, region: &TrimRegion, rule: Containment) -> Result<(Specimen, Vec<u32>), SpecimenError> {
     s.validate()?;
     let finite3 = |v: &[f64; 3]| v.iter().all(|c| c.is_finite());
     match region {
-        TrimRegion::Sphere {
-            centre_m,
-            diameter_m,
-        } => {
+        TrimRegion::Sphere { centre_m, diameter_m } => {
             if !finite3(centre_m) {
-                return Err(SpecimenError::invalid(
-                    "centre_m",
-                    format!("{centre_m:?}"),
-                    "finite coordinates",
-                ));
+                return Err(SpecimenError::invalid("centre_m", format!("{centre_m:?}"), "finite coordinates"));
             }
             if !(diameter_m.is_finite() && *diameter_m > 0.0) {
-                return Err(SpecimenError::invalid(
-                    "diameter_m",
-                    diameter_m.to_string(),
-                    "finite and > 0",
-                ));
+                return Err(SpecimenError::invalid("diameter_m", diameter_m.to_string(), "finite and > 0"));
             }
         }
         TrimRegion::Box { centre_m, size_m } => {
             if !finite3(centre_m) {
-                return Err(SpecimenError::invalid(
-                    "centre_m",
-                    format!("{centre_m:?}"),
-                    "finite coordinates",
-                ));
+                return Err(SpecimenError::invalid("centre_m", format!("{centre_m:?}"), "finite coordinates"));
             }
             if !size_m.iter().all(|x| x.is_finite() && *x > 0.0) {
-                return Err(SpecimenError::invalid(
-                    "size_m",
-                    format!("{size_m:?}"),
-                    "three finite values > 0",
-                ));
+                return Err(SpecimenError::invalid("size_m", format!("{size_m:?}"), "three finite values > 0"));
             }
         }
     }
@@ -168,18 +129,11 @@ pub fn trim(
             Containment::Whole => r,
         };
         match region {
-            TrimRegion::Sphere {
-                centre_m: c,
-                diameter_m,
-            } => {
-                let d =
-                    ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
+            TrimRegion::Sphere { centre_m: c, diameter_m } => {
+                let d = ((p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) + (p[2] - c[2]).powi(2)).sqrt();
                 d + margin <= 0.5 * diameter_m
             }
-            TrimRegion::Box {
-                centre_m: c,
-                size_m,
-            } => (0..3).all(|a| (p[a] - c[a]).abs() + margin <= 0.5 * size_m[a]),
+            TrimRegion::Box { centre_m: c, size_m } => (0..3).all(|a| (p[a] - c[a]).abs() + margin <= 0.5 * size_m[a]),
         }
     };
     let mut new_index = vec![u32::MAX; s.n_particles()];
@@ -218,13 +172,7 @@ mod tests {
 
     #[test]
     fn lattice_geometry_and_bidisperse_fractions() {
-        let p = LatticeParams {
-            n_per_side: 30,
-            d1_m: 0.5e-3,
-            d2_over_d1: 0.95,
-            spacing_m: 0.8e-3,
-            seed: 42,
-        };
+        let p = LatticeParams { n_per_side: 30, d1_m: 0.5e-3, d2_over_d1: 0.95, spacing_m: 0.8e-3, seed: 42 };
         let s = cubic_lattice(&p).unwrap();
         let n = 27_000;
         assert_eq!(s.n_particles(), n);
@@ -237,15 +185,9 @@ mod tests {
         let n2 = s.radius_m.iter().filter(|&&r| r == 0.25e-3 * 0.95).count();
         assert_eq!(n1 + n2, n);
         let sigma = (n as f64 * 0.25).sqrt();
-        assert!(
-            (n1 as f64 - 0.5 * n as f64).abs() < 4.0 * sigma,
-            "n1 = {n1}"
-        );
+        assert!((n1 as f64 - 0.5 * n as f64).abs() < 4.0 * sigma, "n1 = {n1}");
         assert_eq!(cubic_lattice(&p).unwrap(), s, "same seed, same lattice");
-        let q = LatticeParams {
-            seed: 43,
-            ..p.clone()
-        };
+        let q = LatticeParams { seed: 43, ..p.clone() };
         assert_ne!(cubic_lattice(&q).unwrap().radius_m, s.radius_m);
     }
 
@@ -259,42 +201,12 @@ mod tests {
 
     #[test]
     fn bad_parameters_name_the_field() {
-        let good = LatticeParams {
-            n_per_side: 3,
-            d1_m: 1e-3,
-            d2_over_d1: 0.95,
-            spacing_m: 1e-3,
-            seed: 0,
-        };
+        let good = LatticeParams { n_per_side: 3, d1_m: 1e-3, d2_over_d1: 0.95, spacing_m: 1e-3, seed: 0 };
         for (bad, field) in [
-            (
-                LatticeParams {
-                    n_per_side: 0,
-                    ..good.clone()
-                },
-                "n_per_side",
-            ),
-            (
-                LatticeParams {
-                    d1_m: f64::NAN,
-                    ..good.clone()
-                },
-                "d1_m",
-            ),
-            (
-                LatticeParams {
-                    d2_over_d1: 1.2,
-                    ..good.clone()
-                },
-                "d2_over_d1",
-            ),
-            (
-                LatticeParams {
-                    spacing_m: 0.9e-3,
-                    ..good.clone()
-                },
-                "spacing_m",
-            ),
+            (LatticeParams { n_per_side: 0, ..good.clone() }, "n_per_side"),
+            (LatticeParams { d1_m: f64::NAN, ..good.clone() }, "d1_m"),
+            (LatticeParams { d2_over_d1: 1.2, ..good.clone() }, "d2_over_d1"),
+            (LatticeParams { spacing_m: 0.9e-3, ..good.clone() }, "spacing_m"),
         ] {
             let e = cubic_lattice(&bad).unwrap_err().to_string();
             assert!(e.starts_with(&format!("invalid {field}:")), "{e}");
@@ -307,14 +219,8 @@ mod tests {
     fn trim_sphere_and_box_reindex_beams() {
         let n = 10;
         let a = 1e-3;
-        let mut s = cubic_lattice(&LatticeParams {
-            n_per_side: n,
-            d1_m: a,
-            d2_over_d1: 0.95,
-            spacing_m: a,
-            seed: 1,
-        })
-        .unwrap();
+        let mut s =
+            cubic_lattice(&LatticeParams { n_per_side: n, d1_m: a, d2_over_d1: 0.95, spacing_m: a, seed: 1 }).unwrap();
         let id = |i: usize, j: usize, k: usize| (i * n * n + j * n + k) as u32;
         for i in 0..n {
             for j in 0..n {
@@ -327,24 +233,13 @@ mod tests {
         }
         s.strain_threshold = Some((0..s.n_beams()).map(|b| 1.0 + b as f64).collect());
         s.bending_threshold_rad = None;
-        let region = TrimRegion::Sphere {
-            centre_m: [0.0; 3],
-            diameter_m: 6e-3,
-        };
+        let region = TrimRegion::Sphere { centre_m: [0.0; 3], diameter_m: 6e-3 };
         let (t, kept) = trim(&s, &region, Containment::Centre).unwrap();
-        let expect = s
-            .pos_m
-            .iter()
-            .filter(|p| p.iter().map(|c| c * c).sum::<f64>().sqrt() <= 3e-3)
-            .count();
+        let expect = s.pos_m.iter().filter(|p| p.iter().map(|c| c * c).sum::<f64>().sqrt() <= 3e-3).count();
         assert_eq!(t.n_particles(), expect);
         assert_eq!(kept.len(), expect);
         t.validate().unwrap();
-        let expect_beams = s
-            .beams
-            .iter()
-            .filter(|[i, j]| kept.contains(i) && kept.contains(j))
-            .count();
+        let expect_beams = s.beams.iter().filter(|[i, j]| kept.contains(i) && kept.contains(j)).count();
         assert_eq!(t.n_beams(), expect_beams);
         let eps = t.strain_threshold.as_ref().unwrap();
         for (b, &[i, j]) in t.beams.iter().enumerate() {
@@ -359,23 +254,10 @@ mod tests {
         assert!(w.n_particles() < t.n_particles());
         // A bar-shaped box, 5.5×3.5×3.5 spacings (no site on a face, so rounding cannot decide) (the 2:1:1 shape of the 16×8×8 mm calibration bar is
         // just another size).
-        let bx = TrimRegion::Box {
-            centre_m: [0.0; 3],
-            size_m: [5.5e-3, 3.5e-3, 3.5e-3],
-        };
+        let bx = TrimRegion::Box { centre_m: [0.0; 3], size_m: [5.5e-3, 3.5e-3, 3.5e-3] };
         let (b, _) = trim(&s, &bx, Containment::Centre).unwrap();
         // Sites are at (k − 4.5)·a: |x| ≤ 2.5a keeps k−4.5 ∈ {±0.5, ±1.5, ±2.5} (6 sites), |y|,|z| ≤ 1.5a keep 4.
         assert_eq!(b.n_particles(), 6 * 4 * 4);
-        assert!(
-            trim(
-                &s,
-                &TrimRegion::Sphere {
-                    centre_m: [0.0; 3],
-                    diameter_m: -1.0
-                },
-                Containment::Centre
-            )
-            .is_err()
-        );
+        assert!(trim(&s, &TrimRegion::Sphere { centre_m: [0.0; 3], diameter_m: -1.0 }, Containment::Centre).is_err());
     }
 }

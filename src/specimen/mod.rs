@@ -94,10 +94,9 @@ impl Specimen {
             }
         }
         let nb = self.beams.len();
-        for (name, t) in [
-            ("strain_threshold", &self.strain_threshold),
-            ("bending_threshold_rad", &self.bending_threshold_rad),
-        ] {
+        for (name, t) in
+            [("strain_threshold", &self.strain_threshold), ("bending_threshold_rad", &self.bending_threshold_rad)]
+        {
             if let Some(t) = t {
                 if t.len() != nb {
                     return Err(SpecimenError::invalid(
@@ -106,11 +105,7 @@ impl Specimen {
                         format!("length equal to beams ({nb})"),
                     ));
                 }
-                if let Some((k, v)) = t
-                    .iter()
-                    .enumerate()
-                    .find(|(_, v)| !(v.is_finite() && **v > 0.0))
-                {
+                if let Some((k, v)) = t.iter().enumerate().find(|(_, v)| !(v.is_finite() && **v > 0.0)) {
                     return Err(SpecimenError::invalid(
                         name,
                         format!("{name}[{k}] = {v}"),
@@ -158,13 +153,7 @@ impl Specimen {
         };
         let mut particles = Particles::default();
         for (p, &r) in self.pos_m.iter().zip(&self.radius_m) {
-            particles.push(
-                r,
-                density_kg_per_m3,
-                Vec3::new(p[0], p[1], p[2]),
-                Vec3::zeros(),
-                Vec3::zeros(),
-            );
+            particles.push(r, density_kg_per_m3, Vec3::new(p[0], p[1], p[2]), Vec3::zeros(), Vec3::zeros());
         }
         let mut beams = Beams::default();
         for (b, &[i, j]) in self.beams.iter().enumerate() {

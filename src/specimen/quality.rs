@@ -34,14 +34,7 @@ impl QualityParams {
     /// D1 = 0.5 mm (model.md §5) and 5 × 10 orientation cells, which keeps ≥ 5 expected counts per
     /// cell (the usual χ² validity rule) down to 250 beams.
     pub fn paper(shape: Shape) -> Self {
-        Self {
-            d1_m: 0.5e-3,
-            d2_m: 0.95 * 0.5e-3,
-            shape,
-            length_bins: 20,
-            cos_theta_bins: 5,
-            phi_bins: 10,
-        }
+        Self { d1_m: 0.5e-3, d2_m: 0.95 * 0.5e-3, shape, length_bins: 20, cos_theta_bins: 5, phi_bins: 10 }
     }
 }
 
@@ -103,37 +96,25 @@ pub fn sphere_ball_overlap_m3(r: f64, big_r: f64, d: f64) -> f64 {
     }
     // V = π (R + r − d)² (d² + 2dr − 3r² + 2dR + 6rR − 3R²) / (12 d).
     pi * (big_r + r - d).powi(2)
-        * (d * d + 2.0 * d * r - 3.0 * r * r + 2.0 * d * big_r + 6.0 * r * big_r
-            - 3.0 * big_r * big_r)
+        * (d * d + 2.0 * d * r - 3.0 * r * r + 2.0 * d * big_r + 6.0 * r * big_r - 3.0 * big_r * big_r)
         / (12.0 * d)
 }
 
 /// Equal-area χ² test of undirected unit vectors against isotropy: returns (χ², dof, p).
 /// Each direction is folded to z ≥ 0 (v and −v are the same beam), then binned by cos θ = z
 /// (uniform on [0, 1] for isotropy) and φ (uniform on [0, 2π)).
-pub fn orientation_chi2(
-    directions: &[[f64; 3]],
-    cos_bins: usize,
-    phi_bins: usize,
-) -> (f64, usize, f64) {
+pub fn orientation_chi2(directions: &[[f64; 3]], cos_bins: usize, phi_bins: usize) -> (f64, usize, f64) {
     let cells = cos_bins * phi_bins;
     let mut counts = vec![0u64; cells];
     for d in directions {
-        let v = if d[2] < 0.0 {
-            [-d[0], -d[1], -d[2]]
-        } else {
-            *d
-        };
+        let v = if d[2] < 0.0 { [-d[0], -d[1], -d[2]] } else { *d };
         let c = ((v[2] * cos_bins as f64) as usize).min(cos_bins - 1);
         let phi = v[1].atan2(v[0]).rem_euclid(std::f64::consts::TAU);
         let p = ((phi / std::f64::consts::TAU * phi_bins as f64) as usize).min(phi_bins - 1);
         counts[c * phi_bins + p] += 1;
     }
     let expected = directions.len() as f64 / cells as f64;
-    let chi2: f64 = counts
-        .iter()
-        .map(|&o| (o as f64 - expected).powi(2) / expected)
-        .sum();
+    let chi2: f64 = counts.iter().map(|&o| (o as f64 - expected).powi(2) / expected).sum();
     let dof = cells - 1;
     (chi2, dof, chi2_sf(chi2, dof as f64))
 }
@@ -143,52 +124,28 @@ pub fn orientation_chi2(
 pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, SpecimenError> {
     s.validate()?;
     if !(p.d1_m.is_finite() && p.d1_m > 0.0) {
-        return Err(SpecimenError::invalid(
-            "d1_m",
-            p.d1_m.to_string(),
-            "finite and > 0",
-        ));
+        return Err(SpecimenError::invalid("d1_m", p.d1_m.to_string(), "finite and > 0"));
     }
     if !(p.d2_m.is_finite() && p.d2_m > 0.0 && p.d2_m <= p.d1_m) {
-        return Err(SpecimenError::invalid(
-            "d2_m",
-            p.d2_m.to_string(),
-            format!("(0, d1_m = {}]", p.d1_m),
-        ));
+        return Err(SpecimenError::invalid("d2_m", p.d2_m.to_string(), format!("(0, d1_m = {}]", p.d1_m)));
     }
-    for (name, v) in [
-        ("length_bins", p.length_bins),
-        ("cos_theta_bins", p.cos_theta_bins),
-        ("phi_bins", p.phi_bins),
-    ] {
+    for (name, v) in [("length_bins", p.length_bins), ("cos_theta_bins", p.cos_theta_bins), ("phi_bins", p.phi_bins)] {
         if !(1..=10_000).contains(&v) {
             return Err(SpecimenError::invalid(name, v.to_string(), "1..=10000"));
         }
     }
     if p.cos_theta_bins * p.phi_bins < 2 {
-        return Err(SpecimenError::invalid(
-            "cos_theta_bins × phi_bins",
-            "1".to_string(),
-            "≥ 2 cells",
-        ));
+        return Err(SpecimenError::invalid("cos_theta_bins × phi_bins", "1".to_string(), "≥ 2 cells"));
     }
     let np = s.n_particles();
     let nb = s.n_beams();
     if nb == 0 {
-        return Err(SpecimenError::invalid(
-            "beams",
-            "0 beams".to_string(),
-            "at least one beam",
-        ));
+        return Err(SpecimenError::invalid("beams", "0 beams".to_string(), "at least one beam"));
     }
 
     // Size classes by the nearer nominal radius.
     let (r1, r2) = (0.5 * p.d1_m, 0.5 * p.d2_m);
-    let n1 = s
-        .radius_m
-        .iter()
-        .filter(|&&r| (r - r1).abs() <= (r - r2).abs())
-        .count();
+    let n1 = s.radius_m.iter().filter(|&&r| (r - r1).abs() <= (r - r2).abs()).count();
 
     // Coordination.
     let mut z = vec![0usize; np];
@@ -204,17 +161,10 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
 
     // Surface distance per particle, for the bulk mean and the probe size.
     let c = s.centre_m();
-    let dist = |q: &[f64; 3]| {
-        ((q[0] - c[0]).powi(2) + (q[1] - c[1]).powi(2) + (q[2] - c[2]).powi(2)).sqrt()
-    };
+    let dist = |q: &[f64; 3]| ((q[0] - c[0]).powi(2) + (q[1] - c[1]).powi(2) + (q[2] - c[2]).powi(2)).sqrt();
     let (depth, r_in, probe_centre): (Vec<f64>, f64, [f64; 3]) = match p.shape {
         Shape::Sphere => {
-            let big_r = s
-                .pos_m
-                .iter()
-                .zip(&s.radius_m)
-                .map(|(q, r)| dist(q) + r)
-                .fold(0.0, f64::max);
+            let big_r = s.pos_m.iter().zip(&s.radius_m).map(|(q, r)| dist(q) + r).fold(0.0, f64::max);
             (s.pos_m.iter().map(|q| big_r - dist(q)).collect(), big_r, c)
         }
         Shape::Box => {
@@ -229,39 +179,22 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
             let depth = s
                 .pos_m
                 .iter()
-                .map(|q| {
-                    (0..3)
-                        .map(|a| (q[a] - lo[a]).min(hi[a] - q[a]))
-                        .fold(f64::INFINITY, f64::min)
-                })
+                .map(|q| (0..3).map(|a| (q[a] - lo[a]).min(hi[a] - q[a])).fold(f64::INFINITY, f64::min))
                 .collect();
-            let half = (0..3)
-                .map(|a| 0.5 * (hi[a] - lo[a]))
-                .fold(f64::INFINITY, f64::min);
+            let half = (0..3).map(|a| 0.5 * (hi[a] - lo[a])).fold(f64::INFINITY, f64::min);
             (depth, half, [0, 1, 2].map(|a| 0.5 * (lo[a] + hi[a])))
         }
     };
     let bulk: Vec<usize> = (0..np).filter(|&k| depth[k] > p.d1_m).collect();
-    let bulk_mean_coordination = if bulk.is_empty() {
-        f64::NAN
-    } else {
-        bulk.iter().map(|&k| z[k] as f64).sum::<f64>() / bulk.len() as f64
-    };
+    let bulk_mean_coordination =
+        if bulk.is_empty() { f64::NAN } else { bulk.iter().map(|&k| z[k] as f64).sum::<f64>() / bulk.len() as f64 };
 
     // Solid fraction in the probe, exact for spheres cut by its boundary.
     let probe_r = 0.8 * r_in;
     let pd = |q: &[f64; 3]| {
-        ((q[0] - probe_centre[0]).powi(2)
-            + (q[1] - probe_centre[1]).powi(2)
-            + (q[2] - probe_centre[2]).powi(2))
-        .sqrt()
+        ((q[0] - probe_centre[0]).powi(2) + (q[1] - probe_centre[1]).powi(2) + (q[2] - probe_centre[2]).powi(2)).sqrt()
     };
-    let solid: f64 = s
-        .pos_m
-        .iter()
-        .zip(&s.radius_m)
-        .map(|(q, &r)| sphere_ball_overlap_m3(r, probe_r, pd(q)))
-        .sum();
+    let solid: f64 = s.pos_m.iter().zip(&s.radius_m).map(|(q, &r)| sphere_ball_overlap_m3(r, probe_r, pd(q))).sum();
     let solid_fraction = solid / (4.0 / 3.0 * std::f64::consts::PI * probe_r.powi(3));
 
     // Beam lengths and directions.
@@ -274,20 +207,12 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
         let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
         let l = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
         if l == 0.0 {
-            return Err(SpecimenError::invalid(
-                "beams",
-                format!("beam [{i}, {j}] of zero length"),
-                "distinct centres",
-            ));
+            return Err(SpecimenError::invalid("beams", format!("beam [{i}, {j}] of zero length"), "distinct centres"));
         }
         let u = d.map(|x| x / l);
         lengths.push(l / p.d1_m);
         dirs.push(u);
-        let m = [
-            0.5 * (a[0] + b[0]) - c[0],
-            0.5 * (a[1] + b[1]) - c[1],
-            0.5 * (a[2] + b[2]) - c[2],
-        ];
+        let m = [0.5 * (a[0] + b[0]) - c[0], 0.5 * (a[1] + b[1]) - c[1], 0.5 * (a[2] + b[2]) - c[2]];
         let mr = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
         // A midpoint at the centre has no radial direction; 1e-9 D1 is far below any spacing.
         if mr > 1e-9 * p.d1_m {
@@ -299,11 +224,7 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
     let lmax = lengths.iter().copied().fold(f64::NEG_INFINITY, f64::max);
     let lmean = lengths.iter().sum::<f64>() / nb as f64;
     let nbins = p.length_bins;
-    let width = if lmax > lmin {
-        (lmax - lmin) / nbins as f64
-    } else {
-        1.0
-    };
+    let width = if lmax > lmin { (lmax - lmin) / nbins as f64 } else { 1.0 };
     let edges: Vec<f64> = (0..=nbins).map(|k| lmin + k as f64 * width).collect();
     let mut counts = vec![0u64; nbins];
     for &l in &lengths {
@@ -329,11 +250,7 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
         orientation_chi2: chi2,
         orientation_dof: dof,
         orientation_p_value: pval,
-        radial_alignment: if radial_n > 0 {
-            radial_sum / radial_n as f64
-        } else {
-            f64::NAN
-        },
+        radial_alignment: if radial_n > 0 { radial_sum / radial_n as f64 } else { f64::NAN },
         radial_alignment_isotropic: 0.5,
         radial_alignment_std_error: (1.0f64 / 12.0).sqrt() / (radial_n.max(1) as f64).sqrt(),
     })
@@ -371,9 +288,8 @@ mod tests {
             }
         }
         assert!(low <= 2, "{low} of 20 uniform samples rejected at 1 %");
-        let axes: Vec<[f64; 3]> = (0..3000)
-            .map(|k| [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]][k % 3])
-            .collect();
+        let axes: Vec<[f64; 3]> =
+            (0..3000).map(|k| [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]][k % 3]).collect();
         let (chi2, _, p) = orientation_chi2(&axes, 5, 10);
         assert!(p < 1e-12 && chi2 > 3000.0, "chi2 {chi2}, p {p}");
     }
@@ -397,37 +313,19 @@ mod tests {
     #[test]
     fn report_of_a_lattice_sphere() {
         let a = 0.5e-3;
-        let s0 = cubic_lattice(&LatticeParams {
-            n_per_side: 16,
-            d1_m: a,
-            d2_over_d1: 0.95,
-            spacing_m: a,
-            seed: 3,
-        })
-        .unwrap();
+        let s0 =
+            cubic_lattice(&LatticeParams { n_per_side: 16, d1_m: a, d2_over_d1: 0.95, spacing_m: a, seed: 3 }).unwrap();
         let t = delaunay(&s0.pos_m, 1).unwrap();
-        let s1 = Specimen {
-            beams: t.edges.clone(),
-            ..s0
-        };
-        let (s, _) = trim(
-            &s1,
-            &TrimRegion::Sphere {
-                centre_m: [0.0; 3],
-                diameter_m: 7e-3,
-            },
-            Containment::Whole,
-        )
-        .unwrap();
+        let s1 = Specimen { beams: t.edges.clone(), ..s0 };
+        let (s, _) =
+            trim(&s1, &TrimRegion::Sphere { centre_m: [0.0; 3], diameter_m: 7e-3 }, Containment::Whole).unwrap();
         let r = quality_report(&s, &QualityParams::paper(Shape::Sphere)).unwrap();
         assert_eq!(r.n_particles, s.n_particles());
         assert!((r.fraction_d1 + r.fraction_d2 - 1.0).abs() < 1e-15);
         // Binomial 4σ on the D1 fraction.
         let sig = (0.25 / r.n_particles as f64).sqrt();
         assert!((r.fraction_d1 - 0.5).abs() < 4.0 * sig);
-        assert!(
-            (r.mean_coordination - 2.0 * r.n_beams as f64 / r.n_particles as f64).abs() < 1e-12
-        );
+        assert!((r.mean_coordination - 2.0 * r.n_beams as f64 / r.n_particles as f64).abs() < 1e-12);
         // Beams are lattice edges (1), face diagonals (√2) or body diagonals (√3) of one cell,
         // and every cell edge is present, so the shortest is 1 D1 and the longest ≤ √3.
         assert!((r.beam_length_min_d1 - 1.0).abs() < 1e-12);
@@ -442,17 +340,10 @@ mod tests {
         // ~190 spheres, each D1 or D2 by a fair coin: relative sd ≈ (1 − 0.857)/(1 + 0.857)
         // /√190 ≈ 0.6 %; 4σ ≈ 2.3 %, plus ~1 % for the discreteness of the cut.
         let expect = std::f64::consts::PI / 6.0 * 0.5 * (1.0 + 0.95f64.powi(3));
-        assert!(
-            (r.solid_fraction - expect).abs() < 0.035 * expect,
-            "{} vs {expect}",
-            r.solid_fraction
-        );
+        assert!((r.solid_fraction - expect).abs() < 0.035 * expect, "{} vs {expect}", r.solid_fraction);
         let json = serde_json::to_string(&r).unwrap();
         assert!(json.contains("\"orientation_p_value\""));
-        assert_eq!(
-            r.coordination_histogram.iter().sum::<u64>() as usize,
-            r.n_particles
-        );
+        assert_eq!(r.coordination_histogram.iter().sum::<u64>() as usize, r.n_particles);
     }
 
     /// Beams from a centre to points on a sphere are perfectly radial: alignment 1. Random
@@ -494,37 +385,11 @@ mod tests {
             pos.push([c[0] + 0.5 * u[0], c[1] + 0.5 * u[1], c[2] + 0.5 * u[2]]);
             beams.push([2 * k, 2 * k + 1]);
         }
-        let rand_s = Specimen {
-            radius_m: vec![0.5; pos.len()],
-            pos_m: pos,
-            beams,
-            ..Default::default()
-        };
+        let rand_s = Specimen { radius_m: vec![0.5; pos.len()], pos_m: pos, beams, ..Default::default() };
         let r = quality_report(&rand_s, &params).unwrap();
-        assert!(
-            (r.radial_alignment - 0.5).abs() < 4.0 * r.radial_alignment_std_error,
-            "{}",
-            r.radial_alignment
-        );
-        assert!(
-            quality_report(
-                &Specimen {
-                    beams: vec![],
-                    ..rand_s.clone()
-                },
-                &params
-            )
-            .is_err()
-        );
-        let bad = QualityParams {
-            d2_m: 2.0,
-            ..params
-        };
-        assert!(
-            quality_report(&rand_s, &bad)
-                .unwrap_err()
-                .to_string()
-                .contains("d2_m")
-        );
+        assert!((r.radial_alignment - 0.5).abs() < 4.0 * r.radial_alignment_std_error, "{}", r.radial_alignment);
+        assert!(quality_report(&Specimen { beams: vec![], ..rand_s.clone() }, &params).is_err());
+        let bad = QualityParams { d2_m: 2.0, ..params };
+        assert!(quality_report(&rand_s, &bad).unwrap_err().to_string().contains("d2_m"));
     }
 }

@@ -25,26 +25,14 @@ pub fn draw_thresholds(
     shape_k: f64,
 ) -> Result<Thresholds, SpecimenError> {
     if !(strain_scale.is_finite() && strain_scale > 0.0) {
-        return Err(SpecimenError::invalid(
-            "strain_scale",
-            strain_scale.to_string(),
-            "finite and > 0",
-        ));
+        return Err(SpecimenError::invalid("strain_scale", strain_scale.to_string(), "finite and > 0"));
     }
     if !(bending_scale_rad.is_finite() && bending_scale_rad > 0.0) {
-        return Err(SpecimenError::invalid(
-            "bending_scale_rad",
-            bending_scale_rad.to_string(),
-            "finite and > 0",
-        ));
+        return Err(SpecimenError::invalid("bending_scale_rad", bending_scale_rad.to_string(), "finite and > 0"));
     }
     // Below k ≈ 0.1 the (−ln U)^{1/k} tail overflows for ordinary U; the paper uses 3 and 10.
     if !(shape_k.is_finite() && (0.1..=1000.0).contains(&shape_k)) {
-        return Err(SpecimenError::invalid(
-            "shape_k",
-            shape_k.to_string(),
-            "[0.1, 1000]",
-        ));
+        return Err(SpecimenError::invalid("shape_k", shape_k.to_string(), "[0.1, 1000]"));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let inv_k = 1.0 / shape_k;
@@ -55,10 +43,7 @@ pub fn draw_thresholds(
         strain.push(draw(strain_scale));
         bending_rad.push(draw(bending_scale_rad));
     }
-    Ok(Thresholds {
-        strain,
-        bending_rad,
-    })
+    Ok(Thresholds { strain, bending_rad })
 }
 
 #[cfg(test)]
@@ -80,11 +65,7 @@ mod tests {
                 let m1 = gamma(1.0 + 1.0 / k);
                 let var = scale * scale * (gamma(1.0 + 2.0 / k) - m1 * m1);
                 let se = (var / n as f64).sqrt();
-                assert!(
-                    (mean - scale * m1).abs() < 4.0 * se,
-                    "k {k}: mean {mean} vs {}",
-                    scale * m1
-                );
+                assert!((mean - scale * m1).abs() < 4.0 * se, "k {k}: mean {mean} vs {}", scale * m1);
                 // The median is scale·(ln 2)^{1/k}: the fraction below it ~ Binomial(N, ½), 4σ.
                 let med = scale * 2f64.ln().powf(1.0 / k);
                 let below = sample.iter().filter(|&&x| x < med).count() as f64;
@@ -101,15 +82,8 @@ mod tests {
         assert_eq!(a, draw_thresholds(100, 9, 0.02, 0.05, 3.0).unwrap());
         assert_ne!(a, draw_thresholds(100, 10, 0.02, 0.05, 3.0).unwrap());
         // Strain and bending use different uniforms: they are not proportional.
-        assert!(
-            a.strain
-                .iter()
-                .zip(&a.bending_rad)
-                .any(|(e, t)| (e / 0.02 - t / 0.05).abs() > 1e-3)
-        );
-        let e = draw_thresholds(10, 0, 0.02, 0.05, 0.0)
-            .unwrap_err()
-            .to_string();
+        assert!(a.strain.iter().zip(&a.bending_rad).any(|(e, t)| (e / 0.02 - t / 0.05).abs() > 1e-3));
+        let e = draw_thresholds(10, 0, 0.02, 0.05, 0.0).unwrap_err().to_string();
         assert!(e.contains("shape_k") && e.contains("[0.1, 1000]"), "{e}");
         assert!(draw_thresholds(10, 0, -0.02, 0.05, 3.0).is_err());
         assert!(draw_thresholds(10, 0, 0.02, f64::INFINITY, 3.0).is_err());

@@ -12,33 +12,16 @@ pub fn random_unit_quaternion(rng: &mut impl Rng) -> [f64; 4] {
     let tau = std::f64::consts::TAU;
     let (u1, u2, u3): (f64, f64, f64) = (rng.random(), rng.random(), rng.random());
     let (a, b) = ((1.0 - u1).sqrt(), u1.sqrt());
-    [
-        b * (tau * u3).cos(),
-        a * (tau * u2).sin(),
-        a * (tau * u2).cos(),
-        b * (tau * u3).sin(),
-    ]
+    [b * (tau * u3).cos(), a * (tau * u2).sin(), a * (tau * u2).cos(), b * (tau * u3).sin()]
 }
 
 /// The rotation matrix of a unit quaternion (w, x, y, z), acting on column vectors.
 pub fn quaternion_matrix(q: &[f64; 4]) -> [[f64; 3]; 3] {
     let [w, x, y, z] = *q;
     [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
+        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
+        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
+        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
     ]
 }
 
@@ -68,12 +51,7 @@ mod tests {
     fn sample() -> Specimen {
         Specimen {
             radius_m: vec![1e-3, 2e-3, 1.5e-3, 1e-3],
-            pos_m: vec![
-                [0.0, 0.0, 0.0],
-                [3e-3, 0.0, 1e-3],
-                [0.0, 4e-3, 0.0],
-                [1e-3, 1e-3, 5e-3],
-            ],
+            pos_m: vec![[0.0, 0.0, 0.0], [3e-3, 0.0, 1e-3], [0.0, 4e-3, 0.0], [1e-3, 1e-3, 5e-3]],
             beams: vec![[0, 1], [1, 2], [2, 3]],
             strain_threshold: None,
             bending_threshold_rad: None,
@@ -90,9 +68,8 @@ mod tests {
         for a in 0..3 {
             assert!((c0[a] - c1[a]).abs() < 1e-17);
         }
-        let d = |p: &[f64; 3], q: &[f64; 3]| {
-            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
-        };
+        let d =
+            |p: &[f64; 3], q: &[f64; 3]| ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
         for i in 0..4 {
             for j in 0..4 {
                 // Distances are preserved to rounding: a few ulps of the 5 mm scale.
@@ -101,8 +78,7 @@ mod tests {
         }
         // Proper rotation (det +1), not a reflection: the triple product keeps its sign.
         let m = quaternion_matrix(&q);
-        let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1])
-            - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
+        let det = m[0][0] * (m[1][1] * m[2][2] - m[1][2] * m[2][1]) - m[0][1] * (m[1][0] * m[2][2] - m[1][2] * m[2][0])
             + m[0][2] * (m[1][0] * m[2][1] - m[1][1] * m[2][0]);
         assert!((det - 1.0).abs() < 1e-14);
         assert_eq!(r.beams, s.beams);
@@ -132,11 +108,7 @@ mod tests {
         for a in 0..3 {
             for b in 0..3 {
                 assert!(m1[a][b].abs() < 4.0 * s1, "E[R{a}{b}] = {}", m1[a][b]);
-                assert!(
-                    (m2[a][b] - 1.0 / 3.0).abs() < 4.0 * s2,
-                    "E[R{a}{b}²] = {}",
-                    m2[a][b]
-                );
+                assert!((m2[a][b] - 1.0 / 3.0).abs() < 4.0 * s2, "E[R{a}{b}²] = {}", m2[a][b]);
             }
         }
     }
