@@ -10,7 +10,7 @@ use rayon::prelude::*;
 
 use super::beam::{self, BeamLoad, BeamSection, CompressionRule};
 use super::contact::{self, ContactLaw, PairLoad, PlateLoad};
-use super::energy::{Energies, EnergyLedger, Powers};
+use super::energy::{Energies, EnergyLedger, Powers, Quadrature};
 use super::integrate::{GearC0, Integrator, Scheme};
 use super::math::{Vec3, rotation_matrix};
 use super::neighbors::NeighborList;
@@ -223,6 +223,11 @@ impl Simulation {
         self.evaluate_forces();
         let t1 = Instant::now();
         self.integrator.correct(&mut self.particles, dt);
+        if q == Quadrature::Trapezoid {
+            // Verlet evaluated the forces before its closing half kick, at v_{n+½}; the trapezoid
+            // rule needs F·v_{n+1}, or the external work errs at first order in Δt.
+            self.powers.external_w = self.external_power();
+        }
         self.ledger.correct(q, &self.powers, dt);
         self.times.corrector += t1.elapsed();
         self.check_finite()
@@ -472,10 +477,14 @@ impl Simulation {
             });
             powers.background_damping_w = b;
         }
-        let p = &self.particles;
-        powers.external_w =
-            self.loads.external.iter().map(|&(i, f, t)| f.dot(&p.vel[i as usize]) + t.dot(&p.angvel[i as usize])).sum();
+        powers.external_w = self.external_power();
         self.powers = powers;
+    }
+
+    /// Power of the constant external loads at the current velocities, Σ F·v + T·ω \[W].
+    fn external_power(&self) -> f64 {
+        let p = &self.particles;
+        self.loads.external.iter().map(|&(i, f, t)| f.dot(&p.vel[i as usize]) + t.dot(&p.angvel[i as usize])).sum()
     }
 
     fn check_finite(&mut self) -> Result<(), NonFinite> {
