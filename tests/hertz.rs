@@ -103,14 +103,14 @@ fn measure(sim: &mut Simulation, probe: Probe, max_steps: usize) -> Measured {
             peak_force = peak_force.max(force);
         }
         prev_overlap = overlap;
-        if t_out.is_some() {
+        if let Some(out) = t_out {
             // Gear's higher derivatives relax to zero over a few steps after the force ends; read
             // the rebound once they have (the free flight after that is exact).
             after += 1;
             if after == 50 {
                 let (_, _, speed) = probe(sim);
                 return Measured {
-                    contact_time_s: t_out.unwrap() - t_in.unwrap(),
+                    contact_time_s: out - t_in.unwrap(),
                     max_overlap_m: max_overlap,
                     peak_force_n: peak_force,
                     rebound_speed_m_per_s: speed,
