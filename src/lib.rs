@@ -5,8 +5,10 @@
 //! → `output` (summary and tables). See `docs/architecture.md`.
 
 pub mod analysis;
+pub mod bus;
 pub mod engine;
 pub mod output;
+pub mod record;
 pub mod run;
 pub mod scene;
 pub mod specimen;

@@ -1,0 +1,67 @@
+//! What the simulation loop calls: publishes the start-of-run messages, then after every step the
+//! step's beam failures and, at the scene's cadence, frames, energies and target state.
+
+use std::sync::Arc;
+
+use super::message::{EnergySample, Frame, Message, RunStart, TargetState, Topology};
+use super::runner::Publisher;
+use crate::engine::simulation::Simulation;
+
+/// Publishing cadence, in steps. An interval of 0 turns that message off.
+#[derive(Clone, Copy, Debug)]
+pub struct SimulationTap {
+    pub frame_interval_steps: u64,
+    pub energy_interval_steps: u64,
+    pub target_interval_steps: u64,
+}
+
+impl SimulationTap {
+    /// Publishes `RunStart`, `Topology`, and the step-0 frame, energies and target state.
+    pub fn start(&self, publisher: &mut Publisher, run_start: RunStart, sim: &mut Simulation) {
+        publisher.publish(Message::RunStart(Arc::new(run_start)));
+        publisher.publish(Message::Topology(Arc::new(Topology::from_simulation(sim))));
+        self.sample(publisher, sim, true);
+    }
+
+    /// Call after every successful `sim.step()`. Returns the number of beams that failed this step.
+    pub fn after_step(&self, publisher: &mut Publisher, sim: &mut Simulation) -> usize {
+        for f in &sim.failures {
+            publisher.publish(Message::BeamFailed(*f));
+        }
+        self.sample(publisher, sim, false);
+        sim.failures.len()
+    }
+
+    /// Publishes the final frame, energies and target state if the cadence did not just do so.
+    pub fn last(&self, publisher: &mut Publisher, sim: &mut Simulation) {
+        let s = sim.step;
+        let due = |n: u64| n > 0 && s % n == 0;
+        if self.frame_interval_steps > 0 && !due(self.frame_interval_steps) {
+            publisher.publish(Message::Frame(Arc::new(Frame::from_simulation(sim))));
+        }
+        if self.energy_interval_steps > 0 && !due(self.energy_interval_steps) {
+            publisher.publish(Message::EnergySample(EnergySample::from_simulation(sim)));
+        }
+        if self.target_interval_steps > 0 && !due(self.target_interval_steps) {
+            if let Some(t) = TargetState::from_simulation(sim) {
+                publisher.publish(Message::TargetState(t));
+            }
+        }
+    }
+
+    fn sample(&self, publisher: &mut Publisher, sim: &mut Simulation, all: bool) {
+        let step = sim.step;
+        let due = |n: u64| n > 0 && (all || step % n == 0);
+        if due(self.frame_interval_steps) {
+            publisher.publish(Message::Frame(Arc::new(Frame::from_simulation(sim))));
+        }
+        if due(self.energy_interval_steps) {
+            publisher.publish(Message::EnergySample(EnergySample::from_simulation(sim)));
+        }
+        if due(self.target_interval_steps) {
+            if let Some(t) = TargetState::from_simulation(sim) {
+                publisher.publish(Message::TargetState(t));
+            }
+        }
+    }
+}
