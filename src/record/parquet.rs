@@ -267,6 +267,7 @@ impl Table {
 
     fn close(mut self) -> Result<PathBuf, RecordError> {
         self.flush()?;
+        // `into_inner` writes the footer (it finishes the file writer).
         let file = self.writer.into_inner()?;
         file.sync_all()?;
         drop(file);
