@@ -320,3 +320,50 @@ fn table_schemas_match_the_schema_file() {
         assert_eq!(got, want, "table {}", spec.name);
     }
 }
+
+/// The child of `a_sigkilled_run_leaves_a_readable_prefix`: records forever until killed.
+#[test]
+#[ignore = "run only as the child process of a_sigkilled_run_leaves_a_readable_prefix"]
+fn child_recorder_until_killed() {
+    let Ok(path) = std::env::var("SONOFRAG_CHILD_MCAP") else { return };
+    let opts = McapOptions { chunk_size: 1 << 16, flush_interval: Duration::from_millis(5), ..Default::default() };
+    let mut rec = McapRecorder::create(&path, opts).unwrap();
+    for m in synthetic(usize::MAX) {
+        rec.on_message(&m).unwrap();
+        std::thread::sleep(Duration::from_micros(20));
+    }
+}
+
+#[test]
+fn a_sigkilled_run_leaves_a_readable_prefix() {
+    let dir = out_dir("sigkill");
+    let path = dir.join("run.mcap");
+    let tmp = sonofrag::record::temporary_path(&path);
+    let mut child = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", "child_recorder_until_killed", "--ignored", "--nocapture"])
+        .env("SONOFRAG_CHILD_MCAP", &path)
+        .stdout(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let t0 = std::time::Instant::now();
+    while std::fs::metadata(&tmp).map_or(0, |m| m.len()) < 20_000 && t0.elapsed() < Duration::from_secs(30) {
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    child.kill().unwrap(); // SIGKILL
+    child.wait().unwrap();
+    assert!(!path.exists(), "a killed run never renames its .tmp");
+    let prefix = replay::read_prefix(&std::fs::read(&tmp).unwrap());
+    assert!(prefix.len() > 100, "only {} messages readable", prefix.len());
+    let want: Vec<Message> = synthetic(prefix.len()).collect();
+    assert_eq!(debug_bits(&prefix), debug_bits(&want));
+    let py = std::env::var("SONOFRAG_PYTHON").unwrap_or_else(|_| "/tmp/venv/bin/python".into());
+    if Path::new(&py).exists() {
+        let out = std::process::Command::new(&py)
+            .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_mcap.py"))
+            .args(["--partial".as_ref(), tmp.as_os_str()])
+            .output()
+            .unwrap();
+        eprintln!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        assert!(out.status.success(), "tools/check_mcap.py --partial failed");
+    }
+}

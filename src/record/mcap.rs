@@ -230,26 +230,16 @@ impl Stage for McapRecorder {
 }
 
 /// Rewrites the readable prefix of a damaged or unfinished recording (a `.tmp` left by a killed
-/// run) into a complete MCAP file at `out`. Returns the number of messages saved.
+/// run) into a complete MCAP file at `out`, through a fresh [`McapRecorder`] (so the `run`
+/// metadata and the scene attachment are rewritten from the `RunStart` message). The result has
+/// no `/run_end` message. Returns the number of messages saved.
 pub fn recover(damaged: &Path, out: &Path) -> Result<u64, RecordError> {
     let buf = std::fs::read(damaged)?;
     let messages = super::replay::read_prefix(&buf);
-    let tmp = temporary_path(out);
-    let mut w = write_options(&McapOptions::default()).create(BufWriter::new(File::create(&tmp)?))?;
-    let ids = add_channels(&mut w)?;
-    let mut seq = [0u32; 7];
+    let mut rec = McapRecorder::create(out, McapOptions::default())?;
     for msg in &messages {
-        let k = msg.kind().index();
-        let t = time_ns(msg.time_s());
-        w.write_to_known_channel(
-            &MessageHeader { channel_id: ids[k], sequence: seq[k], log_time: t, publish_time: t },
-            &encode(msg)?,
-        )?;
-        seq[k] = seq[k].wrapping_add(1);
+        rec.write(msg)?;
     }
-    w.finish()?;
-    let file = w.into_inner().into_inner().map_err(|e| RecordError::Io(e.into_error()))?;
-    file.sync_all()?;
-    std::fs::rename(&tmp, out)?;
+    rec.close()?;
     Ok(messages.len() as u64)
 }
