@@ -9,9 +9,13 @@
 //!   T_i = −EI/l0 · (4φ_i + 2φ_j) + GJ/l0 · Δθˣ x̂
 //!   T_j = −EI/l0 · (2φ_i + 4φ_j) − GJ/l0 · Δθˣ x̂
 //!
-//! where s is the shear prefactor: 6 is the energy-consistent value (the strain energy below is
-//! then the potential of these forces, and Σ moments vanish exactly), 3 is [C08] Eq. 3 as
-//! printed. The y–z components of φ in §2.2 only enter through φ_i + φ_j, |φ|² and φ_i·φ_j, so no
+//! where s is the shear prefactor: 6 is the energy-consistent value (Σ moments then vanish
+//! exactly, and for deformation in one plane the strain energy below is the exact potential of
+//! these forces), 3 is [C08] Eq. 3 as printed. Out of plane, rotating one end about the chord
+//! changes φ_i·φ_j, a term of second order in the angles that the small-angle law of §2.2 leaves
+//! out: the law is then the energy gradient to first order only (tests/beam_single.rs measures
+//! the mismatch at 6·EI/L·θ²), which shows as an energy drift linear in the deformation
+//! amplitude in undamped 3D runs (tests/conservation.rs). The y–z components of φ in §2.2 only enter through φ_i + φ_j, |φ|² and φ_i·φ_j, so no
 //! beam frame has to be carried for bending; the reference directions u_p are needed for torsion.
 
 use super::math::{Mat3, Vec3};

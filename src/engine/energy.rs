@@ -117,6 +117,16 @@ impl EnergyLedger {
         self.breakage_j = 0.0;
     }
 
+    /// Gear only: the second and third scaled derivatives of every work integral from the
+    /// powers at ±s around the start, as for the particles.
+    pub fn start_derivatives(&mut self, p0: &Powers, plus: &Powers, minus: &Powers, dt: f64, s: f64) {
+        let (v0, vp, vm) = (Self::values(p0), Self::values(plus), Self::values(minus));
+        for (k, w) in self.integrals().into_iter().enumerate() {
+            w.d[2] = 0.5 * dt * dt * (vp[k] - vm[k]) / (2.0 * s);
+            w.d[3] = dt.powi(3) / 6.0 * (vp[k] - 2.0 * v0[k] + vm[k]) / (s * s);
+        }
+    }
+
     pub fn predict(&mut self, q: Quadrature) {
         for w in self.integrals() {
             w.predict(q);

@@ -204,25 +204,30 @@ impl Simulation {
         sim.evaluate_forces();
         let dt = physics.time_step_s;
         sim.integrator = Integrator::new(physics.scheme, physics.gear_c0, &sim.particles, dt);
+        let mut startup = None;
         if physics.scheme == Scheme::Gear6 {
             // Gear's higher derivatives are not known at t = 0; starting them at zero costs a
             // one-off error of order Δt³ (model.md §6.1). Central differences of the forces at
             // t = ±Δt/2 give the third and fourth derivatives instead.
             let s = 0.5 * dt;
-            let plus = sim.probe_forces(s);
-            let minus = sim.probe_forces(-s);
+            let (plus, power_plus) = sim.probe_forces(s);
+            let (minus, power_minus) = sim.probe_forces(-s);
             if let Integrator::Gear6(gear) = &mut sim.integrator {
                 gear.start_higher_derivatives(&sim.particles, dt, s, &plus, &minus);
             }
+            startup = Some(((power_plus, power_minus), s));
         }
         let q = sim.integrator.quadrature();
         sim.ledger.start(q, &sim.powers, dt);
+        if let Some(((plus, minus), s)) = startup {
+            sim.ledger.start_derivatives(&sim.powers, &plus, &minus, dt, s);
+        }
         sim
     }
 
     /// Forces and torques at the state extrapolated by a time `shift` along its velocity and
     /// acceleration (second order), with no side effect on the run: what the Gear start-up needs.
-    fn probe_forces(&mut self, shift: f64) -> super::integrate::ProbedLoads {
+    fn probe_forces(&mut self, shift: f64) -> (super::integrate::ProbedLoads, Powers) {
         let p = &mut self.particles;
         let saved = (p.pos.clone(), p.vel.clone(), p.quat.clone(), p.angvel.clone(), p.force.clone(), p.torque.clone());
         let saved_status = self.beam_status.clone();
@@ -255,6 +260,9 @@ impl Simulation {
         }
         self.gather();
         self.apply_loads();
+        let saved_powers = self.powers;
+        self.sum_powers(false);
+        let powers = std::mem::replace(&mut self.powers, saved_powers);
         let p = &mut self.particles;
         let probed = super::integrate::ProbedLoads {
             quat: p.quat.clone(),
@@ -266,7 +274,7 @@ impl Simulation {
         p.update_rotations();
         self.beam_status = saved_status;
         self.time_s = saved_time;
-        probed
+        (probed, powers)
     }
 
     /// Advances one time step.
@@ -326,7 +334,7 @@ impl Simulation {
         }
         self.gather();
         self.apply_loads();
-        self.sum_powers();
+        self.sum_powers(true);
         self.times.contacts += t2.elapsed();
     }
 
@@ -505,7 +513,7 @@ impl Simulation {
     }
 
     /// Powers of this evaluation, and the plate record.
-    fn sum_powers(&mut self) {
+    fn sum_powers(&mut self, record_plate: bool) {
         let mut powers = Powers::default();
         if self.neighbors.is_some() {
             let [d, f, ..] =
@@ -519,6 +527,9 @@ impl Simulation {
             });
             powers.plate_w = work;
             powers.plate_damping_w = damping;
+            if !record_plate {
+                return self.finish_powers(powers);
+            }
             let max_overlap = self.plate_load.par_iter().map(|l| l.overlap_m).reduce(|| 0.0, f64::max);
             let rec = &mut self.plate;
             rec.force_n = force;
@@ -530,6 +541,11 @@ impl Simulation {
             rec.peak_force_n = rec.peak_force_n.max(force);
             rec.max_overlap_m = rec.max_overlap_m.max(max_overlap);
         }
+        self.finish_powers(powers);
+    }
+
+    /// The powers that do not depend on the plate record.
+    fn finish_powers(&mut self, mut powers: Powers) {
         if let Some(c) = self.physics.background_damping_per_s {
             let p = &self.particles;
             let [b, ..] = block_sum(&p.vel, &mut self.scratch, |i, v| {
