@@ -184,12 +184,13 @@ fn undamped_balance_closes_at_second_order_with_verlet() {
     assert!((ratio - 4.0).abs() < 0.4, "ratio {ratio}: the balance does not close at second order");
 }
 
-/// Undamped and frictionless, Gear-6. The balance deviates only in the first two steps, where the
-/// scaled derivatives r3..r5 (and those of the work integrals) start from zero: the offset left
-/// there is O(Δt²) (measured ratio for Δt → Δt/2: 4.4 for the peak, 4.0 for the lasting offset),
-/// 4e-8 of the plate work at 125 steps per resonance. After the start-up the balance is flat to
-/// round-off over three drive periods (≈3e-20 J against a 5e-8 J plate work): Gear-6's own
-/// error per step is far below what a secular drift of 1e-10 of the plate work would need.
+/// Undamped and frictionless, Gear-6. The simulation starts the higher derivatives of the
+/// particles and of the work integrals from central differences at ±Δt/2, so the balance deviates
+/// only at round-off level in the first steps (measured: peak 1.9e-17 J at 125 steps per
+/// resonance, 2.4e-18 J at 250, against a 5e-8 J plate work; with zero-started derivatives it was
+/// 2.1e-15 J). After the start-up the balance is flat to round-off over three drive periods
+/// (≈2e-20 J): Gear-6's own error per step is far below what a secular drift of 1e-10 of the
+/// plate work would need.
 #[test]
 fn undamped_balance_closes_with_gear6() {
     let mut peak = [0.0; 2];
