@@ -2,12 +2,11 @@
 //!
 //! The pipeline reads left to right: `scene` (what to simulate) → `specimen` (which particles and
 //! beams) → `engine` (the physics of `model.md` §1–§6) → `analysis` (fragments, damage, energy)
-//! → `output` (summary and tables). See `docs/architecture.md`.
+//! → `bus` and `record` (messages, MCAP, Parquet); `run` drives one scene. See `docs/architecture.md`.
 
 pub mod analysis;
 pub mod bus;
 pub mod engine;
-pub mod output;
 pub mod record;
 pub mod run;
 pub mod scene;

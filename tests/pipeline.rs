@@ -173,7 +173,7 @@ fn live_run_to_mcap_and_parquet_then_replay_gives_identical_messages() {
     assert_eq!(z.value(z.len() - 1).to_bits(), final_frame.position_m[18][2].to_bits());
 
     // The external reader, when the venv of tools/check_mcap.py is present.
-    let py = std::env::var("SONOFRAG_PYTHON").unwrap_or_else(|_| "/tmp/venv/bin/python".into());
+    let py = python_reader();
     if Path::new(&py).exists() {
         let out = std::process::Command::new(&py)
             .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_mcap.py"))
@@ -356,7 +356,7 @@ fn a_sigkilled_run_leaves_a_readable_prefix() {
     assert!(prefix.len() > 100, "only {} messages readable", prefix.len());
     let want: Vec<Message> = synthetic(prefix.len()).collect();
     assert_eq!(debug_bits(&prefix), debug_bits(&want));
-    let py = std::env::var("SONOFRAG_PYTHON").unwrap_or_else(|_| "/tmp/venv/bin/python".into());
+    let py = python_reader();
     if Path::new(&py).exists() {
         let out = std::process::Command::new(&py)
             .arg(concat!(env!("CARGO_MANIFEST_DIR"), "/tools/check_mcap.py"))
@@ -366,4 +366,14 @@ fn a_sigkilled_run_leaves_a_readable_prefix() {
         eprintln!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
         assert!(out.status.success(), "tools/check_mcap.py --partial failed");
     }
+}
+
+/// The Python of the external readers (.ci/run makes it). Outside CI a missing venv skips the
+/// Python checks; in CI (CI set) it is an error, so the checks can never silently vanish there.
+fn python_reader() -> String {
+    let py = std::env::var("SONOFRAG_PYTHON").unwrap_or_else(|_| "/tmp/venv/bin/python".into());
+    if std::env::var_os("CI").is_some() && !Path::new(&py).exists() {
+        panic!("CI is set but the Python readers are missing at {py}: run .ci/run");
+    }
+    py
 }
