@@ -73,17 +73,38 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     validate(scene)?;
     let m = &scene.material;
     let mut particles = Particles::default();
-    let mut lattice_pairs = Vec::new();
+    // A bulk source: spheres (radius, centre), bonded pairs, and thresholds stored with them.
+    let mut bulk: Option<(Vec<(f64, Vec3)>, Vec<[usize; 2]>, Option<(Vec<f64>, Vec<f64>)>)> = None;
     if let Some(lb) = &scene.particles.lattice_ball {
         let (sites, pairs) = lattice_ball(lb.diameter_m, lb.spacing_m);
-        let radius = 0.5 * lb.spacing_m;
-        let lowest = sites.iter().map(|p| p.z).fold(f64::INFINITY, f64::min);
-        let lift = scene.target.height_m + scene.particles.gap_m + radius - lowest;
+        bulk = Some((sites.into_iter().map(|s| (0.5 * lb.spacing_m, s)).collect(), pairs, None));
+    }
+    if let Some(dir) = &scene.particles.specimen {
+        let path = scene.base_dir.join(dir);
+        let file = crate::specimen::file::read_specimen(&path).map_err(|e| {
+            SceneErrors::single(SceneError::new(
+                "particles.specimen",
+                path.display().to_string(),
+                format!("a readable specimen ({e})"),
+            ))
+        })?;
+        let s = file.specimen;
+        let spheres = s.radius_m.iter().zip(&s.pos_m).map(|(&r, &x)| (r, Vec3::from(x))).collect();
+        let pairs = s.beams.iter().map(|&[i, j]| [i as usize, j as usize]).collect();
+        bulk = Some((spheres, pairs, s.strain_threshold.zip(s.bending_threshold_rad)));
+    }
+    let mut lattice_pairs = Vec::new();
+    let mut stored_thresholds = None;
+    if let Some((spheres, pairs, thresholds)) = bulk {
+        // Rest the lowest sphere `gap_m` above the plate and send the whole sample down at v.
+        let lowest = spheres.iter().map(|(r, x)| x.z - r).fold(f64::INFINITY, f64::min);
+        let lift = Vec3::new(0.0, 0.0, scene.target.height_m + scene.particles.gap_m - lowest);
         let v = Vec3::new(0.0, 0.0, -scene.particles.impact_velocity_m_per_s);
-        for s in sites {
-            particles.push(radius, m.particle_density_kg_per_m3, s + Vec3::new(0.0, 0.0, lift), v, Vec3::zeros());
+        for (r, x) in spheres {
+            particles.push(r, m.particle_density_kg_per_m3, x + lift, v, Vec3::zeros());
         }
         lattice_pairs = pairs;
+        stored_thresholds = thresholds;
     }
     let mut loads = Loads::default();
     for s in &scene.particles.sphere {
@@ -115,7 +136,11 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     let mut errors = Vec::new();
     let explicit =
         scene.beams.beam.iter().map(|b| ([b.i as usize, b.j as usize], b.strain_threshold, b.bending_threshold_rad));
-    for ([i, j], eps, theta) in lattice_pairs.into_iter().map(|p| (p, None, None)).chain(explicit) {
+    let bulk_pairs = lattice_pairs.into_iter().enumerate().map(|(k, p)| match &stored_thresholds {
+        Some((eps, theta)) => (p, Some(eps[k]), Some(theta[k])),
+        None => (p, None, None),
+    });
+    for ([i, j], eps, theta) in bulk_pairs.chain(explicit) {
         if i >= particles.len() || j >= particles.len() {
             errors.push(SceneError::new(
                 "beams.beam",

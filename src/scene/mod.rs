@@ -45,6 +45,9 @@ pub struct Scene {
     pub end: End,
     #[serde(default)]
     pub output: Output,
+    /// The folder of the scene file, against which relative paths resolve.
+    #[serde(skip)]
+    pub base_dir: std::path::PathBuf,
 }
 
 fn default_name() -> String {
@@ -54,13 +57,16 @@ fn default_seed() -> u64 {
     1
 }
 
-/// Where the particles come from: exactly one of `lattice_ball` or `sphere`.
+/// Where the particles come from: exactly one of `lattice_ball`, `specimen` or `sphere`.
 #[derive(Clone, Debug, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ParticleSource {
     /// A ball cut from a simple cubic lattice, bonded to its 6 nearest neighbours: a stand-in
     /// specimen for benchmarks and tests (not the paper's random packing).
     pub lattice_ball: Option<LatticeBall>,
+    /// A specimen folder written by the specimen builder (particles.arrow, beams.arrow), relative
+    /// to the scene file; its beams come with it, and its thresholds when it stores them.
+    pub specimen: Option<std::path::PathBuf>,
     /// An explicit list of spheres.
     #[serde(default)]
     pub sphere: Vec<Sphere>,
@@ -360,6 +366,8 @@ impl Scene {
         let text = std::fs::read_to_string(path).map_err(|e| {
             SceneErrors::single(SceneError::new("(file)", origin.clone(), format!("a readable file ({e})")))
         })?;
-        Self::from_toml(&text, &origin)
+        let mut scene = Self::from_toml(&text, &origin)?;
+        scene.base_dir = path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Ok(scene)
     }
 }

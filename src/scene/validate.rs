@@ -91,13 +91,18 @@ impl Checker {
 pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     let mut c = Checker(Vec::new());
     let ps = &scene.particles;
-    let sources = ps.lattice_ball.is_some() as usize + (!ps.sphere.is_empty()) as usize;
+    let sources =
+        ps.lattice_ball.is_some() as usize + ps.specimen.is_some() as usize + (!ps.sphere.is_empty()) as usize;
     if sources != 1 {
         c.0.push(SceneError::new(
             "particles",
             format!("{sources} particle sources"),
-            "exactly one of [particles.lattice_ball] or [[particles.sphere]]",
+            "exactly one of [particles.lattice_ball], particles.specimen or [[particles.sphere]]",
         ));
+    }
+    if ps.lattice_ball.is_some() || ps.specimen.is_some() {
+        c.non_negative("particles.impact_velocity_m_per_s", ps.impact_velocity_m_per_s);
+        c.non_negative("particles.gap_m", ps.gap_m);
     }
     if let Some(lb) = &ps.lattice_ball {
         c.positive("particles.lattice_ball.diameter_m", lb.diameter_m);
@@ -109,8 +114,6 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
                 format!("less than the ball diameter {} m", lb.diameter_m),
             ));
         }
-        c.non_negative("particles.impact_velocity_m_per_s", ps.impact_velocity_m_per_s);
-        c.non_negative("particles.gap_m", ps.gap_m);
     }
     for (k, s) in ps.sphere.iter().enumerate() {
         c.positive(&format!("particles.sphere[{k}].radius_m"), s.radius_m);
@@ -130,7 +133,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     let n_explicit = ps.sphere.len() as u32;
     let mut seen = std::collections::HashSet::new();
     for (k, b) in scene.beams.beam.iter().enumerate() {
-        if ps.lattice_ball.is_none() {
+        if ps.lattice_ball.is_none() && ps.specimen.is_none() {
             for (name, v) in [("i", b.i), ("j", b.j)] {
                 if v >= n_explicit {
                     c.0.push(SceneError::new(
