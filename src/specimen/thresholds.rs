@@ -35,8 +35,7 @@ pub fn draw_thresholds(
         return Err(SpecimenError::invalid("shape_k", shape_k.to_string(), "[0.1, 1000]"));
     }
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let inv_k = 1.0 / shape_k;
-    let mut draw = |scale: f64| scale * (-(1.0 - rng.random::<f64>()).ln()).powf(inv_k);
+    let mut draw = |scale: f64| crate::engine::beam::weibull_threshold(scale, shape_k, 1.0 - rng.random::<f64>());
     let mut strain = Vec::with_capacity(n_beams);
     let mut bending_rad = Vec::with_capacity(n_beams);
     for _ in 0..n_beams {

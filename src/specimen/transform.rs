@@ -18,11 +18,8 @@ pub fn random_unit_quaternion(rng: &mut impl Rng) -> [f64; 4] {
 /// The rotation matrix of a unit quaternion (w, x, y, z), acting on column vectors.
 pub fn quaternion_matrix(q: &[f64; 4]) -> [[f64; 3]; 3] {
     let [w, x, y, z] = *q;
-    [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
-    ]
+    let r = crate::engine::math::rotation_matrix(&crate::engine::math::Quat::new(w, x, y, z));
+    [[r[(0, 0)], r[(0, 1)], r[(0, 2)]], [r[(1, 0)], r[(1, 1)], r[(1, 2)]], [r[(2, 0)], r[(2, 1)], r[(2, 2)]]]
 }
 
 /// Rotates the specimen rigidly about its centre ([`Specimen::centre_m`]) by a uniformly random
