@@ -10,10 +10,6 @@ use sonofrag::engine::simulation::Simulation;
 /// A lattice ball of about 1200 particles with random velocities and spins; contacts
 /// between unbonded neighbours on, no damping, friction, failure or plate.
 fn cluster(scheme: &str) -> Simulation {
-    cluster_with(scheme, "3/16", 3e-9, 0.1, 100.0)
-}
-
-fn cluster_with(scheme: &str, c0: &str, dt: f64, speed: f64, spin: f64) -> Simulation {
     let mut b = common::built(&format!(
         r#"
         [particles.lattice_ball]
@@ -27,8 +23,7 @@ fn cluster_with(scheme: &str, c0: &str, dt: f64, speed: f64, spin: f64) -> Simul
         kind = "none"
         [integrator]
         scheme = "{scheme}"
-        time_step_s = {dt:e}
-        gear_c0 = "{c0}"
+        time_step_s = 3e-9
         "#
     ));
     assert!(b.particles.len() >= 1000, "{} particles", b.particles.len());
@@ -45,8 +40,8 @@ fn cluster_with(scheme: &str, c0: &str, dt: f64, speed: f64, spin: f64) -> Simul
     // of dt (7.2e-6 at 3 ns, 5.0e-6 at 1.5 ns). At this amplitude the integrator, not the law,
     // is what the test sees.
     for i in 0..b.particles.len() {
-        b.particles.vel[i] = centred(speed);
-        b.particles.angvel[i] = centred(spin);
+        b.particles.vel[i] = centred(0.1);
+        b.particles.angvel[i] = centred(100.0);
     }
     Simulation::new(b.physics, b.particles, b.beams, b.loads)
 }

@@ -201,7 +201,7 @@ impl Simulation {
             scratch: Vec::new(),
         };
         sim.particles.update_rotations();
-        sim.evaluate_forces();
+        sim.evaluate_forces(true);
         let dt = physics.time_step_s;
         sim.integrator = Integrator::new(physics.scheme, physics.gear_c0, &sim.particles, dt);
         let mut startup = None;
@@ -222,6 +222,8 @@ impl Simulation {
         if let Some(((plus, minus), s)) = startup {
             sim.ledger.start_derivatives(&sim.powers, &plus, &minus, dt, s);
         }
+        // The set-up evaluations are not part of the run's phase timings.
+        sim.times = PhaseTimes::default();
         sim
     }
 
@@ -243,25 +245,8 @@ impl Simulation {
         }
         p.update_rotations();
         self.time_s = shift;
-        if let Some(bp) = self.physics.beams {
-            self.beam_pass(&bp);
-        }
-        if let Some(pc) = self.physics.pair_contact {
-            self.update_neighbors();
-            self.pair_pass(&pc);
-        }
-        if let Some(plate) = self.physics.plate {
-            let (z_w, v_w) = (plate.motion.height(shift), plate.motion.velocity(shift));
-            let p = &self.particles;
-            for i in 0..p.len() {
-                self.plate_load[i] =
-                    contact::plate_load(&plate.law, p.pos[i].z, p.vel[i].z, p.radius[i], p.mass[i], z_w, v_w);
-            }
-        }
-        self.gather();
-        self.apply_loads();
         let saved_powers = self.powers;
-        self.sum_powers(false);
+        self.evaluate_forces(false);
         let powers = std::mem::replace(&mut self.powers, saved_powers);
         let p = &mut self.particles;
         let probed = super::integrate::ProbedLoads {
@@ -288,7 +273,7 @@ impl Simulation {
         self.times.predictor += t0.elapsed();
         self.step += 1;
         self.time_s = self.step as f64 * dt;
-        self.evaluate_forces();
+        self.evaluate_forces(true);
         let t1 = Instant::now();
         self.integrator.correct(&mut self.particles, dt);
         if q == Quadrature::Trapezoid {
@@ -302,15 +287,17 @@ impl Simulation {
     }
 
     /// Forces, torques and powers at the current (predicted) state and time; detects failures.
-    fn evaluate_forces(&mut self) {
+    /// With `record` false nothing of the run changes but the loads and powers: no failure is
+    /// committed and the plate record is left alone (the Gear start-up probes).
+    fn evaluate_forces(&mut self, record: bool) {
         let t = self.time_s;
         if let Some(bp) = self.physics.beams {
             let t0 = Instant::now();
             self.beam_pass(&bp);
             self.times.beams += t0.elapsed();
-            if bp.failure.is_some() {
+            if let (Some(rule), true) = (bp.failure, record) {
                 let t1 = Instant::now();
-                self.commit_failures(&bp.section);
+                self.commit_failures(&bp.section, rule);
                 self.times.failure += t1.elapsed();
             }
         }
@@ -334,7 +321,7 @@ impl Simulation {
         }
         self.gather();
         self.apply_loads();
-        self.sum_powers(true);
+        self.sum_powers(record);
         self.times.contacts += t2.elapsed();
     }
 
@@ -369,13 +356,12 @@ impl Simulation {
     }
 
     /// Turns this evaluation's breaking beams into failures, in beam order.
-    fn commit_failures(&mut self, section: &BeamSection) {
+    fn commit_failures(&mut self, section: &BeamSection, compression: CompressionRule) {
         let [breaking, ..] =
             block_sum(&self.beam_status, &mut self.scratch, |_, &s| [(s == BEAM_BREAKING) as u8 as f64, 0.0, 0.0, 0.0]);
         if breaking == 0.0 {
             return;
         }
-        let compression = self.physics.beams.and_then(|b| b.failure).unwrap_or(CompressionRule::Symmetric);
         let p = &self.particles;
         for b in 0..self.beams.len() {
             if self.beam_status[b] != BEAM_BREAKING {

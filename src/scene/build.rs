@@ -93,7 +93,7 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
         let pairs = s.beams.iter().map(|&[i, j]| [i as usize, j as usize]).collect();
         bulk = Some((spheres, pairs, s.strain_threshold.zip(s.bending_threshold_rad)));
     }
-    let mut lattice_pairs = Vec::new();
+    let mut bonded_pairs = Vec::new();
     let mut stored_thresholds = None;
     if let Some((spheres, pairs, thresholds)) = bulk {
         // Rest the lowest sphere `gap_m` above the plate and send the whole sample down at v.
@@ -103,7 +103,7 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
         for (r, x) in spheres {
             particles.push(r, m.particle_density_kg_per_m3, x + lift, v, Vec3::zeros());
         }
-        lattice_pairs = pairs;
+        bonded_pairs = pairs;
         stored_thresholds = thresholds;
     }
     let mut loads = Loads::default();
@@ -136,7 +136,7 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     let mut errors = Vec::new();
     let explicit =
         scene.beams.beam.iter().map(|b| ([b.i as usize, b.j as usize], b.strain_threshold, b.bending_threshold_rad));
-    let bulk_pairs = lattice_pairs.into_iter().enumerate().map(|(k, p)| match &stored_thresholds {
+    let bulk_pairs = bonded_pairs.into_iter().enumerate().map(|(k, p)| match &stored_thresholds {
         Some((eps, theta)) => (p, Some(eps[k]), Some(theta[k])),
         None => (p, None, None),
     });
