@@ -198,8 +198,9 @@ pub enum Cell<'a> {
     Str(Option<&'a str>),
 }
 
-/// Rows of one table, buffered and written in batches.
-struct Table {
+/// Rows of one table, buffered and written in batches; written to a temporary name and renamed on
+/// `close`, so a table that exists under its final name is complete.
+pub struct Table {
     path: PathBuf,
     tmp: PathBuf,
     schema: SchemaRef,
@@ -211,7 +212,7 @@ struct Table {
 const BATCH_ROWS: usize = 65_536;
 
 impl Table {
-    fn create(dir: &Path, spec: &TableSpec) -> Result<Self, RecordError> {
+    pub fn create(dir: &Path, spec: &TableSpec) -> Result<Self, RecordError> {
         let path = dir.join(format!("{}.parquet", spec.name));
         let tmp = temporary_path(&path);
         let schema = arrow_schema(spec);
@@ -230,7 +231,7 @@ impl Table {
         Ok(Self { path, tmp, schema, cols, rows: 0, writer })
     }
 
-    fn push(&mut self, row: &[Cell]) -> Result<(), RecordError> {
+    pub fn push(&mut self, row: &[Cell]) -> Result<(), RecordError> {
         debug_assert_eq!(row.len(), self.cols.len());
         for (c, v) in self.cols.iter_mut().zip(row) {
             match (c, v) {
@@ -249,7 +250,7 @@ impl Table {
     }
 
     /// Writes whole columns at once (a frame).
-    fn push_columns(&mut self, cols: Vec<ArrayRef>) -> Result<(), RecordError> {
+    pub fn push_columns(&mut self, cols: Vec<ArrayRef>) -> Result<(), RecordError> {
         self.flush()?;
         self.writer.write(&RecordBatch::try_new(self.schema.clone(), cols)?)?;
         Ok(())
@@ -265,7 +266,7 @@ impl Table {
         Ok(())
     }
 
-    fn close(mut self) -> Result<PathBuf, RecordError> {
+    pub fn close(mut self) -> Result<PathBuf, RecordError> {
         self.flush()?;
         // `into_inner` writes the footer (it finishes the file writer).
         let file = self.writer.into_inner()?;
