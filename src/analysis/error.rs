@@ -35,3 +35,9 @@ pub(crate) fn check_positive(values: &[f64], what: &str) -> Result<()> {
     }
     Ok(())
 }
+
+impl From<crate::record::RecordError> for AnalysisError {
+    fn from(e: crate::record::RecordError) -> Self {
+        AnalysisError(format!("writing a table: {e}"))
+    }
+}

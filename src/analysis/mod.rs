@@ -9,5 +9,8 @@ pub mod fragments;
 mod lm;
 pub mod mass_distribution;
 pub mod moments;
+pub mod stages;
+pub mod tables;
 
 pub use error::{AnalysisError, Result};
+pub use stages::{AnalysisOptions, standard};

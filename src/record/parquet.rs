@@ -275,6 +275,24 @@ impl Table {
         std::fs::rename(&self.tmp, &self.path)?;
         Ok(self.path)
     }
+
+    /// Like [`Table::create`], with `extra` key–value pairs added to the schema metadata (bin
+    /// edges, normalisation, fit settings of an analysis table). Keys must not collide with the
+    /// `sonofrag.table`/`sonofrag.row`/`sonofrag.format_version` keys of [`arrow_schema`].
+    pub fn create_with_metadata(dir: &Path, spec: &TableSpec, extra: &[(&str, String)]) -> Result<Self, RecordError> {
+        let Self { path, tmp, schema, cols, rows, writer } = Self::create(dir, spec)?;
+        drop(writer); // closes the file handle; the table is rewritten from scratch below
+        let mut md = schema.metadata().clone();
+        for (k, v) in extra {
+            if md.insert(k.to_string(), v.clone()).is_some() {
+                return Err(RecordError::Format(format!("parquet: metadata key {k} is reserved")));
+            }
+        }
+        let schema: SchemaRef = Arc::new(Schema::new(schema.fields().clone()).with_metadata(md));
+        let props = WriterProperties::builder().set_compression(Compression::ZSTD(ZstdLevel::try_new(3)?)).build();
+        let writer = ArrowWriter::try_new(File::create(&tmp)?, schema.clone(), Some(props))?;
+        Ok(Self { path, tmp, schema, cols, rows, writer })
+    }
 }
 
 /// The Parquet recorder stage.

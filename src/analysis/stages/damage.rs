@@ -1,0 +1,304 @@
+//! The damage stage (model.md §8 "Meridional crack angular correlation", "Damage maps",
+//! "Damage evolution plots"): from the `BeamFailed` messages, with the initial configuration
+//! (first `Frame`) and the beam ends (`Topology`):
+//!
+//! - `azimuthal_correlation`: g(θ) of broken-beam midpoints (where they broke, i.e. the
+//!   configuration at failure) about the impact axis through the specimen's initial centre of
+//!   mass, per time window of `damage_window_s` and cumulated up to each window's end;
+//! - `polar_orientation`: |cos θ| of broken beams' axes against z, taken in the initial
+//!   configuration (the bond direction in the specimen), per window and cumulated, with the ratio
+//!   to all initial beams (removes the packing's own anisotropy);
+//! - `damage_map`: (r, h) bins of broken / initial beams at their initial midpoints, h above the
+//!   initial plate surface;
+//! - `damage_front`: every `front_window_s`, the breaks of the last window and their maximum and
+//!   mean height above the plate (the plate height of the latest `TargetState` at the break);
+//! - the failure-mode shares for the summary: tension, compression (strain term larger, by the
+//!   sign of the strain) and bending, and breaks in the contact zone.
+//!
+//! Everything is computed in `finish` from the stored breaks (a few tens of bytes each), in
+//! message order, so live and replay give identical tables.
+
+use std::f64::consts::PI;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use nalgebra::Vector3;
+
+use super::{AnalysisOptions, DamageEnd, Pen, close, need_topology, to_vectors};
+use crate::analysis::damage::{AzimuthalCorrelation, DamageMap, PolarOrientation, damage_front};
+use crate::analysis::error::{AnalysisError, Result, bail};
+use crate::analysis::tables;
+use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
+use crate::engine::state::FailureMode;
+use crate::record::parquet::{Cell, Table};
+
+/// One break as the stage keeps it.
+#[derive(Clone, Copy, Debug)]
+struct Break {
+    time_s: f64,
+    beam: u32,
+    midpoint_m: Vector3<f64>,
+    /// Midpoint height above the plate at the time of the break \[m].
+    height_m: f64,
+    mode: FailureMode,
+    strain: f64,
+}
+
+/// The initial configuration.
+struct Reference {
+    position_m: Vec<Vector3<f64>>,
+    /// Initial centre of mass, x and y: the impact axis.
+    axis_xy_m: [f64; 2],
+    /// max |x_p − c| + r_p.
+    radius_m: f64,
+    /// Lowest particle bottom, the plate height when no `TargetState` arrives.
+    lowest_m: f64,
+}
+
+pub struct DamageStage {
+    dir: PathBuf,
+    options: AnalysisOptions,
+    topology: Option<Arc<Topology>>,
+    reference: Option<Reference>,
+    initial_plate_m: Option<f64>,
+    plate_m: Option<f64>,
+    breaks: Vec<Break>,
+    last_time_s: f64,
+    pen: Option<Pen>,
+}
+
+impl DamageStage {
+    pub fn new(dir: &Path, options: &AnalysisOptions, pen: Option<Pen>) -> Result<Self> {
+        options.validate()?;
+        std::fs::create_dir_all(dir).map_err(|e| AnalysisError(format!("{}: {e}", dir.display())))?;
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            options: options.clone(),
+            topology: None,
+            reference: None,
+            initial_plate_m: None,
+            plate_m: None,
+            breaks: Vec::new(),
+            last_time_s: 0.0,
+            pen,
+        })
+    }
+
+    fn plate_now(&self) -> f64 {
+        self.plate_m.or(self.reference.as_ref().map(|r| r.lowest_m)).unwrap_or(0.0)
+    }
+
+    fn handle(&mut self, msg: &Message) -> Result<()> {
+        self.last_time_s = self.last_time_s.max(msg.time_s());
+        match msg {
+            Message::Topology(t) => self.topology = Some(t.clone()),
+            Message::Frame(f) if self.reference.is_none() => {
+                let t = need_topology(&self.topology, "damage stage", "Frame")?;
+                if f.particle_count() != t.particle_count() {
+                    bail!(
+                        "damage stage: first frame has {} particles, topology {}",
+                        f.particle_count(),
+                        t.particle_count()
+                    );
+                }
+                let mut position_m = Vec::new();
+                to_vectors(&f.position_m, &mut position_m);
+                let total: f64 = t.mass_kg.iter().sum();
+                let c = position_m.iter().zip(&t.mass_kg).fold(Vector3::zeros(), |a, (p, m)| a + *m * p) / total;
+                let radius_m = position_m.iter().zip(&t.radius_m).map(|(p, r)| (p - c).norm() + r).fold(0.0, f64::max);
+                let lowest_m = position_m.iter().zip(&t.radius_m).map(|(p, r)| p.z - r).fold(f64::INFINITY, f64::min);
+                self.reference = Some(Reference { position_m, axis_xy_m: [c.x, c.y], radius_m, lowest_m });
+            }
+            Message::TargetState(s) => {
+                self.initial_plate_m.get_or_insert(s.plate_height_m);
+                self.plate_m = Some(s.plate_height_m);
+            }
+            Message::BeamFailed(b) => {
+                need_topology(&self.topology, "damage stage", "BeamFailed")?;
+                let midpoint_m = Vector3::new(b.midpoint_m[0], b.midpoint_m[1], b.midpoint_m[2]);
+                let height_m = midpoint_m.z - self.plate_now();
+                self.breaks.push(Break {
+                    time_s: b.time_s,
+                    beam: b.beam,
+                    midpoint_m,
+                    height_m,
+                    mode: b.mode,
+                    strain: b.strain,
+                });
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    fn close(mut self) -> Result<Vec<PathBuf>> {
+        let topo = need_topology(&self.topology, "damage stage", "finish")?.clone();
+        let Some(reference) = self.reference.take() else { bail!("damage stage: the run had no Frame message") };
+        let o = &self.options;
+        let plate0 = self.initial_plate_m.unwrap_or(reference.lowest_m);
+        let ends = &topo.beam_ends;
+        let ref_pos = &reference.position_m;
+        let axis_of = |b: usize| ref_pos[ends[b][1] as usize] - ref_pos[ends[b][0] as usize];
+        let mid_of = |b: usize| 0.5 * (ref_pos[ends[b][0] as usize] + ref_pos[ends[b][1] as usize]);
+        if let Some(b) = self.breaks.iter().find(|b| b.beam as usize >= ends.len()) {
+            bail!("damage stage: broken beam {} out of range ({} beams)", b.beam, ends.len());
+        }
+        let min_radius_m = o.azimuth_min_radius_fraction * reference.radius_m;
+        let t_end = self.last_time_s.max(self.breaks.last().map_or(0.0, |b| b.time_s));
+        let mut files = Vec::new();
+
+        // Angular distributions per window.
+        let w = o.damage_window_s;
+        let n_windows = ((t_end / w).ceil() as usize).max(1);
+        let mut initial = PolarOrientation::new(o.polar_bins)?;
+        for b in 0..ends.len() {
+            if topo.intact[b] {
+                initial.add_axis(&axis_of(b))?;
+            }
+        }
+        let times: Vec<f64> = self.breaks.iter().map(|b| b.time_s).collect();
+        let mut g_table = Table::create(&self.dir, &tables::AZIMUTHAL_CORRELATION)?;
+        let mut p_table = Table::create(&self.dir, &tables::POLAR_ORIENTATION)?;
+        let mut points = Vec::new();
+        for k in 0..n_windows {
+            let (t0, t1) = (k as f64 * w, (k + 1) as f64 * w);
+            let lo = times.partition_point(|&t| t < t0);
+            // The last window also takes a break exactly at its end.
+            let hi = if k + 1 == n_windows { times.len() } else { times.partition_point(|&t| t < t1) };
+            for (scope, range) in [("window", lo..hi), ("cumulative", 0..hi)] {
+                let set = &self.breaks[range];
+                points.clear();
+                points.extend(set.iter().map(|b| b.midpoint_m));
+                let mut g = AzimuthalCorrelation::new(o.azimuth_bins)?;
+                g.add(&points, reference.axis_xy_m, min_radius_m)?;
+                let gv = g.g();
+                let dt = PI / o.azimuth_bins as f64;
+                for bin in 0..o.azimuth_bins {
+                    g_table.push(&[
+                        Cell::Str(Some(scope)),
+                        Cell::U32(k as u32),
+                        Cell::F64(t0),
+                        Cell::F64(t1),
+                        Cell::F64(bin as f64 * dt),
+                        Cell::F64((bin + 1) as f64 * dt),
+                        Cell::U64(g.n_points),
+                        Cell::U64(g.pair_counts[bin]),
+                        Cell::F64(gv.get(bin).copied().unwrap_or(f64::NAN)),
+                    ])?;
+                }
+                let mut p = PolarOrientation::new(o.polar_bins)?;
+                for b in set {
+                    p.add_axis(&axis_of(b.beam as usize))?;
+                }
+                let density = p.density();
+                let ratio = p.ratio_to(&initial).unwrap_or_default();
+                let dc = 1.0 / o.polar_bins as f64;
+                for bin in 0..o.polar_bins {
+                    let (c0, c1) = (bin as f64 * dc, ((bin + 1) as f64 * dc).min(1.0));
+                    p_table.push(&[
+                        Cell::Str(Some(scope)),
+                        Cell::U32(k as u32),
+                        Cell::F64(t0),
+                        Cell::F64(t1),
+                        Cell::F64(c0),
+                        Cell::F64(c1),
+                        Cell::F64(c1.acos()),
+                        Cell::F64(c0.acos()),
+                        Cell::U64(p.counts[bin]),
+                        Cell::F64(density.get(bin).copied().unwrap_or(f64::NAN)),
+                        Cell::F64(ratio.get(bin).copied().unwrap_or(f64::NAN)),
+                    ])?;
+                }
+            }
+        }
+        files.push(close(g_table)?);
+        files.push(close(p_table)?);
+
+        // Damage map over the initially intact beams, initial configuration.
+        let mut broken = vec![false; ends.len()];
+        for b in &self.breaks {
+            broken[b.beam as usize] = true;
+        }
+        let beams: Vec<usize> = (0..ends.len()).filter(|&b| topo.intact[b]).collect();
+        let mids: Vec<Vector3<f64>> = beams.iter().map(|&b| mid_of(b)).collect();
+        let intact_end: Vec<bool> = beams.iter().map(|&b| !broken[b]).collect();
+        let mut t = Table::create(&self.dir, &tables::DAMAGE_MAP)?;
+        if !mids.is_empty() {
+            let r = |p: &Vector3<f64>| (p.x - reference.axis_xy_m[0]).hypot(p.y - reference.axis_xy_m[1]);
+            let r_max = mids.iter().map(r).fold(0.0, f64::max);
+            let h_min = mids.iter().map(|p| p.z - plate0).fold(f64::INFINITY, f64::min);
+            let h_max = mids.iter().map(|p| p.z - plate0).fold(f64::NEG_INFINITY, f64::max);
+            // Widen the ranges by a hair so the outermost midpoints fall inside the last bins.
+            let pad = 1e-9 * reference.radius_m;
+            let mut map =
+                DamageMap::new(r_max + pad, h_min - pad, h_max + pad, o.damage_map_r_bins, o.damage_map_h_bins)?;
+            map.add_realization(&mids, &intact_end, reference.axis_xy_m, plate0)?;
+            let damage = map.damage();
+            let (dr, dh) = (map.r_max_m / map.n_r as f64, (map.h_max_m - map.h_min_m) / map.n_h as f64);
+            for l in 0..map.n_h {
+                for k in 0..map.n_r {
+                    let i = l * map.n_r + k;
+                    t.push(&[
+                        Cell::F64(k as f64 * dr),
+                        Cell::F64((k + 1) as f64 * dr),
+                        Cell::F64(map.h_min_m + l as f64 * dh),
+                        Cell::F64(map.h_min_m + (l + 1) as f64 * dh),
+                        Cell::U64(map.initial[i]),
+                        Cell::U64(map.broken[i]),
+                        Cell::F64(damage[i]),
+                    ])?;
+                }
+            }
+        }
+        files.push(close(t)?);
+
+        // Damage front.
+        let fw = o.front_window_s;
+        let n_eval = ((t_end / fw).ceil() as usize).max(1);
+        let eval: Vec<f64> = (1..=n_eval).map(|k| k as f64 * fw).collect();
+        let heights: Vec<f64> = self.breaks.iter().map(|b| b.height_m).collect();
+        let front = damage_front(&times, &heights, fw, &eval)?;
+        let mut t = Table::create(&self.dir, &tables::DAMAGE_FRONT)?;
+        for p in &front {
+            t.push(&[
+                Cell::F64(p.time_s),
+                Cell::U64(p.n_failures as u64),
+                Cell::F64(p.max_height_m),
+                Cell::F64(p.mean_height_m),
+            ])?;
+        }
+        files.push(close(t)?);
+
+        if let Some(pen) = self.pen.take() {
+            let zone_m = o.contact_zone_height_fraction * 2.0 * reference.radius_m;
+            let count = |f: &dyn Fn(&Break) -> bool| self.breaks.iter().filter(|b| f(b)).count() as u64;
+            let mut all = AzimuthalCorrelation::new(o.azimuth_bins)?;
+            points.clear();
+            points.extend(self.breaks.iter().map(|b| b.midpoint_m));
+            all.add(&points, reference.axis_xy_m, min_radius_m)?;
+            pen.put_damage(DamageEnd {
+                tension: count(&|b| b.mode == FailureMode::Strain && b.strain > 0.0),
+                compression: count(&|b| b.mode == FailureMode::Strain && b.strain <= 0.0),
+                bending: count(&|b| b.mode == FailureMode::Bending),
+                contact_zone: count(&|b| mid_of(b.beam as usize).z - plate0 < zone_m),
+                contact_zone_height_m: zone_m,
+                azimuthal_peak_rad: all.first_peak_rad(o.azimuth_peak_min_angle_rad, 1).unwrap_or(f64::NAN),
+            });
+        }
+        Ok(files)
+    }
+}
+
+impl Stage for DamageStage {
+    fn name(&self) -> String {
+        "analysis-damage".into()
+    }
+
+    fn on_message(&mut self, msg: &Message) -> std::result::Result<(), StageError> {
+        Ok(self.handle(msg)?)
+    }
+
+    fn finish(self: Box<Self>) -> std::result::Result<StageOutput, StageError> {
+        Ok(StageOutput { files: (*self).close()?, value: None })
+    }
+}

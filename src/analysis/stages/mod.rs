@@ -1,0 +1,404 @@
+//! The analysis as pipeline stages: each is a [`Stage`] that runs live (behind the engine's
+//! `Publisher`) and on replay (`record::replay::replay`) and writes Parquet tables
+//! (`analysis::tables`, `schemas/analysis_tables.json`) into one folder.
+//!
+//! - [`fragments::FragmentStage`]: the fragment partition kept current as beams break, a row per
+//!   frame (N_f, m_max, second largest, M2/M1), and a row per fragment at the end.
+//! - [`mass::MassStage`]: F(m) per run, the Åström fits (τ fixed at 5/3 and free), Q3(s) and its
+//!   Weibull fit; [`mass::accumulate_fragment_tables`] pools several runs' fragment tables.
+//! - [`damage::DamageStage`]: g(θ) and polar orientation of broken beams in time windows, the
+//!   (r, h) damage map, the damage front and the failure-mode shares.
+//! - [`energy::EnergyStage`]: the energy balance over time and where the input went.
+//! - [`summary::SummaryStage`]: one row per run with the end values of all the others.
+//!
+//! Every stage reads only the messages (no engine state), so live and replay see the same input
+//! and write the same bytes. The stages run on their own threads; the summary gets the other
+//! stages' end values through a [`Board`] that each of them fills in its `finish` (or leaves
+//! empty if it faulted: its pen is released when the stage is dropped).
+
+pub mod damage;
+pub mod energy;
+pub mod fragments;
+pub mod mass;
+pub mod summary;
+
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Condvar, Mutex};
+
+use serde::{Deserialize, Serialize};
+
+use super::error::{AnalysisError, Result, bail};
+use super::mass_distribution::{AstromParams, Normalisation};
+use crate::bus::{Stage, Topology};
+
+/// How F(m) is normalised (see `mass_distribution`): the paper's practical form per realization
+/// by default.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MassNormalisation {
+    #[default]
+    PerRealization,
+    PerFragment,
+}
+
+impl MassNormalisation {
+    pub fn to_normalisation(self) -> Normalisation {
+        match self {
+            MassNormalisation::PerRealization => Normalisation::PerRealization,
+            MassNormalisation::PerFragment => Normalisation::PerFragment,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            MassNormalisation::PerRealization => "per_realization",
+            MassNormalisation::PerFragment => "per_fragment",
+        }
+    }
+}
+
+/// Start of the Åström fit (normalised masses). The amplitude is not given: it is set so that
+/// the start integrates to the observed number of fragments.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AstromStart {
+    pub beta: f64,
+    pub tau: f64,
+    pub m0: f64,
+    pub m1: f64,
+}
+
+impl Default for AstromStart {
+    fn default() -> Self {
+        // β between the seed's two regimes (0.99 at 145 m/s, 0.01 at 200 m/s); m̄0, m̄1 of the
+        // order of C08's fit at 122.5 m/s (model.md §9).
+        Self { beta: 0.5, tau: 5.0 / 3.0, m0: 0.02, m1: 0.08 }
+    }
+}
+
+/// Options of the analysis stages (`[analysis]` of a scene, or the CLI). Every field has a
+/// default; lengths in m, times in s.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AnalysisOptions {
+    /// Also write `fragments_touching`: fragments joined by contacts grouped (not the paper's
+    /// fragment definition, model.md §8).
+    pub group_touching_fragments: bool,
+    /// Two particles touch when their surface gap |x_i − x_j| − r_i − r_j is at most this \[m].
+    pub touching_gap_m: f64,
+    /// F(m) bins per decade (model.md §8: 5–10; ≤ 14 keeps both one-particle masses of the
+    /// bi-disperse packing in the first bin).
+    pub mass_bins_per_decade: usize,
+    pub mass_normalisation: MassNormalisation,
+    /// Åström fit range: only bins wholly inside [min, max] (normalised mass).
+    pub astrom_fit_m_min: f64,
+    pub astrom_fit_m_max: f64,
+    pub astrom_start: AstromStart,
+    /// Smallest s fitted by the Q3 Weibull form ("large fragments", model.md §8).
+    pub weibull_s_min: f64,
+    /// Width of the time windows of g(θ) and of the polar orientation \[s].
+    pub damage_window_s: f64,
+    pub azimuth_bins: usize,
+    /// Midpoints closer to the impact axis than this fraction of the specimen radius are left out
+    /// of g(θ) (their azimuth is noise).
+    pub azimuth_min_radius_fraction: f64,
+    /// The summary's g(θ) peak is the first beyond this angle (steps over the same-plane peak).
+    pub azimuth_peak_min_angle_rad: f64,
+    pub polar_bins: usize,
+    pub damage_map_r_bins: usize,
+    pub damage_map_h_bins: usize,
+    /// Sliding window of the damage front \[s]; it is evaluated every window.
+    pub front_window_s: f64,
+    /// The contact zone: initial midpoint height above the plate below this fraction of the
+    /// specimen diameter.
+    pub contact_zone_height_fraction: f64,
+}
+
+impl Default for AnalysisOptions {
+    fn default() -> Self {
+        Self {
+            group_touching_fragments: false,
+            touching_gap_m: 0.0,
+            mass_bins_per_decade: 10,
+            mass_normalisation: MassNormalisation::PerRealization,
+            astrom_fit_m_min: 0.0,
+            astrom_fit_m_max: 1.0,
+            astrom_start: AstromStart::default(),
+            weibull_s_min: 0.2,
+            damage_window_s: 2e-6,
+            azimuth_bins: 36,
+            azimuth_min_radius_fraction: 0.1,
+            azimuth_peak_min_angle_rad: 20f64.to_radians(),
+            polar_bins: 10,
+            damage_map_r_bins: 10,
+            damage_map_h_bins: 20,
+            front_window_s: 1e-6,
+            contact_zone_height_fraction: 0.1,
+        }
+    }
+}
+
+impl AnalysisOptions {
+    /// Checks every field; the error names the field, its value and the allowed range.
+    pub fn validate(&self) -> Result<()> {
+        let o = self;
+        let pos = |name: &str, v: f64| -> Result<()> {
+            if !(v.is_finite() && v > 0.0) {
+                bail!("analysis.{name} = {v}: must be finite and > 0");
+            }
+            Ok(())
+        };
+        let nonneg = |name: &str, v: f64| -> Result<()> {
+            if !(v.is_finite() && v >= 0.0) {
+                bail!("analysis.{name} = {v}: must be finite and >= 0");
+            }
+            Ok(())
+        };
+        let count = |name: &str, v: usize, max: usize| -> Result<()> {
+            if v == 0 || v > max {
+                bail!("analysis.{name} = {v}: must be in 1..={max}");
+            }
+            Ok(())
+        };
+        nonneg("touching_gap_m", o.touching_gap_m)?;
+        count("mass_bins_per_decade", o.mass_bins_per_decade, 1000)?;
+        nonneg("astrom_fit_m_min", o.astrom_fit_m_min)?;
+        if !(o.astrom_fit_m_max > o.astrom_fit_m_min) || o.astrom_fit_m_max.is_nan() {
+            bail!(
+                "analysis.astrom_fit_m_max = {}: must be > astrom_fit_m_min = {}",
+                o.astrom_fit_m_max,
+                o.astrom_fit_m_min
+            );
+        }
+        let s = &o.astrom_start;
+        if !(0.0..=1.0).contains(&s.beta) {
+            bail!("analysis.astrom_start.beta = {}: must be in [0, 1]", s.beta);
+        }
+        if !(s.tau.is_finite() && s.tau > 0.0 && s.tau < 10.0) {
+            bail!("analysis.astrom_start.tau = {}: must be in (0, 10)", s.tau);
+        }
+        pos("astrom_start.m0", s.m0)?;
+        pos("astrom_start.m1", s.m1)?;
+        nonneg("weibull_s_min", o.weibull_s_min)?;
+        if o.weibull_s_min >= 1.0 {
+            bail!("analysis.weibull_s_min = {}: must be in [0, 1)", o.weibull_s_min);
+        }
+        pos("damage_window_s", o.damage_window_s)?;
+        count("azimuth_bins", o.azimuth_bins, 3600)?;
+        if !(0.0..1.0).contains(&o.azimuth_min_radius_fraction) {
+            bail!("analysis.azimuth_min_radius_fraction = {}: must be in [0, 1)", o.azimuth_min_radius_fraction);
+        }
+        if !(0.0..std::f64::consts::PI).contains(&o.azimuth_peak_min_angle_rad) {
+            bail!("analysis.azimuth_peak_min_angle_rad = {}: must be in [0, pi)", o.azimuth_peak_min_angle_rad);
+        }
+        count("polar_bins", o.polar_bins, 3600)?;
+        count("damage_map_r_bins", o.damage_map_r_bins, 10_000)?;
+        count("damage_map_h_bins", o.damage_map_h_bins, 10_000)?;
+        pos("front_window_s", o.front_window_s)?;
+        if !(o.contact_zone_height_fraction.is_finite() && (0.0..=1.0).contains(&o.contact_zone_height_fraction)) {
+            bail!("analysis.contact_zone_height_fraction = {}: must be in [0, 1]", o.contact_zone_height_fraction);
+        }
+        Ok(())
+    }
+
+    /// The options as JSON, stored in the tables' metadata.
+    pub fn to_json(&self) -> String {
+        serde_json::to_string(self).expect("options serialise")
+    }
+
+    pub(crate) fn astrom_start_params(&self) -> AstromParams {
+        let s = self.astrom_start;
+        AstromParams { amplitude: 1.0, beta: s.beta, tau: s.tau, m0: s.m0, m1: s.m1 }
+    }
+}
+
+/// The standard analysis: fragments, mass distribution, damage, energy and the summary, writing
+/// their tables into `out_dir` (created if needed). Pass the result to the `Publisher` (live) or
+/// to `record::replay::replay`, next to the recorders.
+pub fn standard(out_dir: &Path, options: &AnalysisOptions) -> Result<Vec<Box<dyn Stage>>> {
+    options.validate()?;
+    std::fs::create_dir_all(out_dir)
+        .map_err(|e| AnalysisError(format!("analysis: cannot create the output folder {}: {e}", out_dir.display())))?;
+    let board = Board::new();
+    let stages: Vec<Box<dyn Stage>> = vec![
+        Box::new(fragments::FragmentStage::new(out_dir, options, Some(board.pen(Slot::Fragments)))?),
+        Box::new(mass::MassStage::new(out_dir, options, Some(board.pen(Slot::Mass)))?),
+        Box::new(damage::DamageStage::new(out_dir, options, Some(board.pen(Slot::Damage)))?),
+        Box::new(energy::EnergyStage::new(out_dir, options, Some(board.pen(Slot::Energy)))?),
+        Box::new(summary::SummaryStage::new(out_dir, board)?),
+    ];
+    Ok(stages)
+}
+
+// ---------------------------------------------------------------------------------------------
+// The board: end values handed from the stages to the summary.
+
+/// End values of the fragment stage.
+#[derive(Clone, Debug, Default)]
+pub struct FragmentEnd {
+    pub fragments: u64,
+    pub m_max: f64,
+    pub m_second: f64,
+    pub mean_mass: f64,
+    /// NaN when grouping is off.
+    pub fragments_touching: f64,
+    pub mass_conservation_error: f64,
+    /// Fragment id of each particle at the end (beam partition).
+    pub labels: Vec<u32>,
+}
+
+/// End values of the mass stage (NaN where a fit failed).
+#[derive(Clone, Copy, Debug)]
+pub struct MassEnd {
+    pub fixed: AstromParams,
+    pub fixed_sigma: AstromParams,
+    pub fixed_chi2_per_dof: f64,
+    pub free: AstromParams,
+    pub free_sigma: AstromParams,
+    pub weibull_s_c: f64,
+    pub weibull_k_s: f64,
+}
+
+/// End values of the damage stage.
+#[derive(Clone, Copy, Debug)]
+pub struct DamageEnd {
+    pub tension: u64,
+    pub compression: u64,
+    pub bending: u64,
+    pub contact_zone: u64,
+    pub contact_zone_height_m: f64,
+    pub azimuthal_peak_rad: f64,
+}
+
+/// End values of the energy stage.
+#[derive(Clone, Copy, Debug)]
+pub struct EnergyEnd {
+    pub initial_mechanical_j: f64,
+    pub plate_work_in_j: f64,
+    pub plate_work_j: f64,
+    pub dissipated_j: f64,
+    pub breakage_dissipated_j: f64,
+    pub balance_drift_j: f64,
+}
+
+/// Which stage a [`Pen`] writes for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Slot {
+    Fragments,
+    Mass,
+    Damage,
+    Energy,
+}
+
+#[derive(Default)]
+struct BoardState {
+    /// Pens not yet released.
+    open: usize,
+    fragments: Option<FragmentEnd>,
+    mass: Option<MassEnd>,
+    damage: Option<DamageEnd>,
+    energy: Option<EnergyEnd>,
+}
+
+/// Shared by the stages of one [`standard`] set.
+#[derive(Clone, Default)]
+pub struct Board(Arc<(Mutex<BoardState>, Condvar)>);
+
+/// Everything on the board once every pen is released.
+#[derive(Clone, Debug, Default)]
+pub struct BoardValues {
+    pub fragments: Option<FragmentEnd>,
+    pub mass: Option<MassEnd>,
+    pub damage: Option<DamageEnd>,
+    pub energy: Option<EnergyEnd>,
+}
+
+impl Board {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// A pen for one stage; the board waits for it until it is dropped.
+    pub fn pen(&self, slot: Slot) -> Pen {
+        self.0.0.lock().unwrap_or_else(|e| e.into_inner()).open += 1;
+        Pen { board: self.clone(), slot }
+    }
+
+    /// Blocks until every pen is released, then returns what was written.
+    pub fn wait(&self) -> BoardValues {
+        let (lock, cv) = &*self.0;
+        let mut s = lock.lock().unwrap_or_else(|e| e.into_inner());
+        while s.open > 0 {
+            s = cv.wait(s).unwrap_or_else(|e| e.into_inner());
+        }
+        BoardValues { fragments: s.fragments.clone(), mass: s.mass, damage: s.damage, energy: s.energy }
+    }
+}
+
+/// A stage's right to write its end values; released (and the summary woken) on drop, whether
+/// or not anything was written.
+pub struct Pen {
+    board: Board,
+    slot: Slot,
+}
+
+impl Pen {
+    fn with<F: FnOnce(&mut BoardState)>(&self, f: F) {
+        f(&mut self.board.0.0.lock().unwrap_or_else(|e| e.into_inner()));
+    }
+
+    pub fn put_fragments(&self, v: FragmentEnd) {
+        debug_assert_eq!(self.slot, Slot::Fragments);
+        self.with(|s| s.fragments = Some(v));
+    }
+
+    pub fn put_mass(&self, v: MassEnd) {
+        debug_assert_eq!(self.slot, Slot::Mass);
+        self.with(|s| s.mass = Some(v));
+    }
+
+    pub fn put_damage(&self, v: DamageEnd) {
+        debug_assert_eq!(self.slot, Slot::Damage);
+        self.with(|s| s.damage = Some(v));
+    }
+
+    pub fn put_energy(&self, v: EnergyEnd) {
+        debug_assert_eq!(self.slot, Slot::Energy);
+        self.with(|s| s.energy = Some(v));
+    }
+}
+
+impl Drop for Pen {
+    fn drop(&mut self) {
+        let (lock, cv) = &*self.board.0;
+        lock.lock().unwrap_or_else(|e| e.into_inner()).open -= 1;
+        cv.notify_all();
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Shared helpers of the stages.
+
+/// The topology, or an error naming the stage and the message that came too early.
+pub(crate) fn need_topology<'a>(t: &'a Option<Arc<Topology>>, who: &str, what: &str) -> Result<&'a Arc<Topology>> {
+    match t {
+        Some(t) => Ok(t),
+        None => bail!("{who}: {what} before the Topology message"),
+    }
+}
+
+/// Positions of a frame as nalgebra vectors, into a reused buffer.
+pub(crate) fn to_vectors(v: &[[f64; 3]], out: &mut Vec<nalgebra::Vector3<f64>>) {
+    out.clear();
+    out.extend(v.iter().map(|p| nalgebra::Vector3::new(p[0], p[1], p[2])));
+}
+
+/// NaN for `None`.
+pub(crate) fn or_nan(v: Option<f64>) -> f64 {
+    v.unwrap_or(f64::NAN)
+}
+
+/// Closes a table, mapping the recorder's error.
+pub(crate) fn close(t: crate::record::parquet::Table) -> Result<PathBuf> {
+    Ok(t.close()?)
+}
