@@ -153,7 +153,7 @@ impl Stage for FragmentStage {
 
 /// Schema metadata of a fragment table: total and smallest particle mass (so that several runs'
 /// tables can be binned alike), the grouping, and the options.
-pub(crate) fn table_metadata(
+pub fn table_metadata(
     particle_mass_kg: &[f64],
     grouping: &str,
     options: &AnalysisOptions,

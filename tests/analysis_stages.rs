@@ -1,0 +1,299 @@
+//! The analysis stages end to end: a small breaking lattice ball run live through the
+//! `Publisher` with the standard analysis stages and an MCAP recorder, then the recording
+//! replayed through fresh stages: every analysis table must be byte-identical. Plus physical
+//! sanity on the same specimen (more fragments at 200 m/s than at 100 m/s; fragment masses
+//! sum to the specimen mass), the multi-run F(m) accumulation, option errors, and the schema
+//! file against the code.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use sonofrag::analysis::fragments::{NO_PARENT, fragment_stats};
+use sonofrag::analysis::stages::fragments::{table_metadata, write_fragment_table};
+use sonofrag::analysis::stages::mass::{
+    RunFragments, accumulate_fragment_masses, accumulate_fragment_tables, read_fragment_table,
+};
+use sonofrag::analysis::tables::{self, TABLES};
+use sonofrag::analysis::{AnalysisOptions, standard};
+use sonofrag::bus::message::PROGRAM_VERSION;
+use sonofrag::bus::runner::DEFAULT_CAPACITY;
+use sonofrag::bus::{Message, Publisher, RunStart, SimulationTap, Stage};
+use sonofrag::engine::simulation::Simulation;
+use sonofrag::record::mcap::{McapOptions, McapRecorder};
+use sonofrag::record::replay;
+
+use arrow::array::{Array, Float64Array, StringArray};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+
+/// A 3 mm lattice ball (spacing 0.5 mm) launched at the plate; `v` in m/s. 3 µs covers the
+/// first half of the contact (contact time ≈ 31 µs × 3/16 ≈ 6 µs by the D-scaling of model.md §9),
+/// which is when the bulk of the beams break.
+fn scene(v: f64) -> String {
+    format!(
+        r#"
+name = "analysis-small-ball"
+seed = 11
+
+[particles]
+impact_velocity_m_per_s = {v:?}
+gap_m = 1e-6
+
+[particles.lattice_ball]
+diameter_m = 3e-3
+spacing_m = 0.5e-3
+
+[target]
+kind = "static"
+
+[integrator]
+scheme = "gear6"
+time_step_s = 3e-9
+"#
+    )
+}
+
+const STEPS: u64 = 1000;
+
+fn out_dir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("analysis_stages").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Runs the scene at `v` for [`STEPS`] steps through a publisher with `stages`; returns the
+/// number of broken beams and the particle masses.
+fn run(v: f64, stages: Vec<Box<dyn Stage>>) -> (u64, Vec<f64>) {
+    let text = scene(v);
+    let scene = sonofrag::scene::Scene::from_toml(&text, "analysis test").unwrap();
+    let b = sonofrag::scene::build(&scene).unwrap();
+    let dt = b.physics.time_step_s;
+    let mut sim = Simulation::new(b.physics, b.particles, b.beams, b.loads);
+    let masses = sim.particles.mass.clone();
+    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY).unwrap();
+    let tap = SimulationTap { frame_interval_steps: 100, energy_interval_steps: 10, target_interval_steps: 10 };
+    let run_start = RunStart {
+        scene_name: scene.name.clone(),
+        scene_toml: text.clone(),
+        seeds: BTreeMap::from([("scene".to_string(), scene.seed)]),
+        specimen_hash: None,
+        program_version: PROGRAM_VERSION.into(),
+        time_step_s: dt,
+    };
+    tap.start(&mut publisher, run_start, &mut sim);
+    let mut broken = 0u64;
+    while sim.step < STEPS {
+        sim.step().unwrap();
+        broken += tap.after_step(&mut publisher, &mut sim) as u64;
+    }
+    tap.last(&mut publisher, &mut sim);
+    let end = publisher.run_end("time_reached", sim.step, sim.time_s, broken);
+    publisher.publish(Message::RunEnd(Arc::new(end)));
+    let report = publisher.finish();
+    assert!(report.is_ok(), "{:?}", report.faults());
+    (broken, masses)
+}
+
+fn parquet_files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| n.ends_with(".parquet"))
+        .collect();
+    v.sort();
+    v
+}
+
+fn f64_column(path: &Path, name: &str) -> Vec<f64> {
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut out = Vec::new();
+    for batch in b.build().unwrap() {
+        let batch = batch.unwrap();
+        let c = batch.column_by_name(name).unwrap().as_any().downcast_ref::<Float64Array>().unwrap().clone();
+        out.extend(c.values().iter().copied());
+    }
+    out
+}
+
+fn str_column(path: &Path, name: &str) -> Vec<String> {
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut out = Vec::new();
+    for batch in b.build().unwrap() {
+        let batch = batch.unwrap();
+        let c = batch.column_by_name(name).unwrap().as_any().downcast_ref::<StringArray>().unwrap().clone();
+        out.extend((0..c.len()).map(|i| c.value(i).to_string()));
+    }
+    out
+}
+
+#[test]
+fn live_and_replayed_analysis_tables_are_byte_identical() {
+    let dir = out_dir("live");
+    let mcap = dir.join("run.mcap");
+    let options = AnalysisOptions { group_touching_fragments: true, damage_window_s: 1e-6, ..Default::default() };
+    let mut stages: Vec<Box<dyn Stage>> = vec![Box::new(McapRecorder::create(&mcap, McapOptions::default()).unwrap())];
+    stages.extend(standard(&dir.join("live"), &options).unwrap());
+    let (broken, masses) = run(145.0, stages);
+    assert!(broken > 0, "the scene must break beams for the test to mean anything");
+
+    let rdir = dir.join("replayed");
+    let report = replay::replay(&mcap, standard(&rdir, &options).unwrap(), 4).map_err(|(e, _)| e).unwrap();
+    assert!(report.is_ok(), "{:?}", report.faults());
+
+    let live = parquet_files(&dir.join("live"));
+    let expected: Vec<String> = {
+        let mut v: Vec<String> = TABLES.iter().map(|t| format!("{}.parquet", t.name)).collect();
+        v.sort();
+        v
+    };
+    assert_eq!(live, expected, "every analysis table is written");
+    assert_eq!(parquet_files(&rdir), live);
+    for f in &live {
+        let a = std::fs::read(dir.join("live").join(f)).unwrap();
+        let b = std::fs::read(rdir.join(f)).unwrap();
+        assert!(a == b, "{f} differs between live and replay");
+    }
+
+    // Mass conservation: the fragments partition the specimen. Σ of ~100 positive terms of equal
+    // magnitude in a different order than the total: relative round-off ≤ 100 ε ≈ 2e-14.
+    let frag = dir.join("live").join("fragments.parquet");
+    let fm = f64_column(&frag, "mass_kg");
+    let total: f64 = masses.iter().sum();
+    let sum: f64 = fm.iter().sum();
+    assert!((sum - total).abs() <= 1e-13 * total, "Σ fragment masses {sum} vs specimen {total}");
+    // Touching groups merge fragments, never split them.
+    let touching = f64_column(&dir.join("live").join("fragments_touching.parquet"), "mass_kg");
+    assert!(touching.len() <= fm.len() && !touching.is_empty());
+    // The per-frame history ends at the final partition.
+    let hist = dir.join("live").join("fragment_history.parquet");
+    let mmax = f64_column(&hist, "m_max");
+    let largest = fm.iter().copied().fold(0.0, f64::max);
+    assert_eq!(mmax.len(), 11, "frames at steps 0, 100, …, 1000");
+    assert!((mmax[mmax.len() - 1] - largest / total).abs() < 1e-12);
+    assert_eq!(mmax[0], 1.0, "one intact ball at the first frame");
+    // Summary: the last beam broke before the end, and the fits are recorded with a status.
+    let s = dir.join("live").join("analysis_summary.parquet");
+    let last = f64_column(&s, "last_break_time_s")[0];
+    assert!(last > 0.0 && last <= STEPS as f64 * 3e-9 * (1.0 + 1e-12), "last break at {last}");
+    assert_eq!(f64_column(&s, "fragments")[0], fm.len() as f64);
+    let status = str_column(&dir.join("live").join("astrom_fit.parquet"), "status");
+    assert_eq!(status.len(), 2);
+    for c in tables::ANALYSIS_SUMMARY.columns.iter().filter(|c| c.1 == sonofrag::record::parquet::ColType::F64) {
+        eprintln!("summary {} = {:?}", c.0, f64_column(&s, c.0)[0]);
+    }
+    eprintln!(
+        "astrom fits: {status:?}; weibull: {:?}",
+        str_column(&dir.join("live").join("q3_weibull_fit.parquet"), "status")
+    );
+    // Energy books close: sources = sinks by construction of the balance_drift row.
+    let p = dir.join("live").join("energy_partition.parquet");
+    let (e, side) = (f64_column(&p, "energy_j"), str_column(&p, "side"));
+    let src: f64 = e.iter().zip(&side).filter(|(_, s)| *s == "source").map(|(e, _)| e).sum();
+    let snk: f64 = e.iter().zip(&side).filter(|(_, s)| *s == "sink").map(|(e, _)| e).sum();
+    assert!((src - snk).abs() < 1e-12 * src, "sources {src} sinks {snk}");
+
+    // Accumulating the two identical runs doubles every count of the single-run distribution.
+    let (h, all) =
+        accumulate_fragment_tables(&[frag.clone(), rdir.join("fragments.parquet")], options.mass_bins_per_decade)
+            .unwrap();
+    let single = f64_column(&dir.join("live").join("mass_distribution.parquet"), "count");
+    assert_eq!(h.n_realizations, 2);
+    assert_eq!(h.counts.iter().map(|&c| c as f64 / 2.0).collect::<Vec<_>>(), single);
+    assert_eq!(all.len(), 2 * fm.len());
+}
+
+#[test]
+fn more_fragments_at_200_than_at_100_m_per_s() {
+    // Same specimen and seed, same simulated time: the impact energy quadruples, so more beams
+    // break and the ball comes apart into more pieces. A strict inequality on N_f is the
+    // physical claim; the counts are printed.
+    let mut n = Vec::new();
+    for v in [100.0, 200.0] {
+        let dir = out_dir(&format!("v{v}"));
+        let (broken, masses) = run(v, standard(&dir, &AnalysisOptions::default()).unwrap());
+        let run = read_fragment_table(&dir.join("fragments.parquet")).unwrap();
+        let total: f64 = masses.iter().sum();
+        assert!((run.total_mass_kg - total).abs() <= 1e-15 * total);
+        eprintln!("v = {v} m/s: {broken} broken beams, {} fragments", run.masses_kg.len());
+        n.push(run.masses_kg.len());
+    }
+    assert!(n[1] > n[0], "N_f(200 m/s) = {} must exceed N_f(100 m/s) = {}", n[1], n[0]);
+}
+
+#[test]
+fn accumulation_bins_runs_alike_and_reads_tables_back() {
+    // Run A: 10 kg of 1 kg particles, fragments 5, 2, 2, 1 kg → m = 0.5, 0.2, 0.2, 0.1.
+    // Run B: 4 kg of 1 kg particles, fragments 2, 1, 1 kg → m = 0.5, 0.25, 0.25.
+    // m_min = min(1/10, 1/4) = 0.1; 10 bins per decade: edges 0.1·10^(k/10). 0.1 → bin 0,
+    // 0.2 and 0.25 → bin 3 ([0.1995, 0.2512)), 0.5 → bin 6 ([0.3981, 0.5012)).
+    let a = RunFragments { masses_kg: vec![5.0, 2.0, 2.0, 1.0], particle_mass_min_kg: 1.0, total_mass_kg: 10.0 };
+    let b = RunFragments { masses_kg: vec![2.0, 1.0, 1.0], particle_mass_min_kg: 1.0, total_mass_kg: 4.0 };
+    let (h, all) = accumulate_fragment_masses(&[a.clone(), b.clone()], 10).unwrap();
+    assert_eq!(h.n_realizations, 2);
+    assert_eq!(h.bins.n_bins(), 10);
+    let mut want = vec![0u64; 10];
+    want[0] = 1;
+    want[3] = 4;
+    want[6] = 2;
+    assert_eq!(h.counts, want);
+    assert_eq!(all, vec![0.5, 0.2, 0.2, 0.1, 0.5, 0.25, 0.25]);
+    assert!(accumulate_fragment_masses(&[], 10).is_err());
+    let bad = RunFragments { total_mass_kg: 0.5, ..a.clone() };
+    assert!(accumulate_fragment_masses(&[bad], 10).is_err());
+
+    // Through the table writer and reader: run A as a fragment table of four one-particle
+    // fragments with masses 5, 2, 2, 1 kg.
+    let dir = out_dir("accumulate");
+    let pos = vec![nalgebra::Vector3::zeros(); 4];
+    let stats = fragment_stats(&[0, 1, 2, 3], &a.masses_kg, &pos, &pos, &[1e-3; 4], &[]).unwrap();
+    let extra = table_metadata(&[1.0; 10], "beams", &AnalysisOptions::default());
+    let path = write_fragment_table(&dir, &tables::FRAGMENTS, &stats, &[NO_PARENT; 4], &extra).unwrap();
+    assert_eq!(read_fragment_table(&path).unwrap(), a);
+    let (h2, _) = accumulate_fragment_tables(&[path.clone(), path], 10).unwrap();
+    assert_eq!(h2.counts[0], 2);
+    assert_eq!(h2.counts[3], 4);
+    assert_eq!(h2.counts[6], 2);
+}
+
+#[test]
+fn bad_options_name_the_field() {
+    let dir = out_dir("bad_options");
+    for (o, field) in [
+        (AnalysisOptions { damage_window_s: 0.0, ..Default::default() }, "damage_window_s"),
+        (AnalysisOptions { mass_bins_per_decade: 0, ..Default::default() }, "mass_bins_per_decade"),
+        (AnalysisOptions { astrom_fit_m_max: -1.0, ..Default::default() }, "astrom_fit_m_max"),
+        (
+            AnalysisOptions { contact_zone_height_fraction: f64::NAN, ..Default::default() },
+            "contact_zone_height_fraction",
+        ),
+    ] {
+        let e = standard(&dir, &o).err().expect("must be rejected").to_string();
+        assert!(e.contains(field), "{e}");
+    }
+    // Unknown keys are errors, and the defaults round-trip through TOML.
+    assert!(toml::from_str::<AnalysisOptions>("damage_window = 1.0").is_err());
+    let o: AnalysisOptions = toml::from_str("damage_window_s = 5e-7").unwrap();
+    assert_eq!(o.damage_window_s, 5e-7);
+    assert_eq!(o.mass_bins_per_decade, AnalysisOptions::default().mass_bins_per_decade);
+}
+
+#[test]
+fn analysis_table_schemas_match_the_schema_file() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/schemas/analysis_tables.json");
+    let want = tables::schema_document();
+    if std::env::var_os("SONOFRAG_BLESS").is_some() {
+        std::fs::write(path, serde_json::to_string_pretty(&want).unwrap() + "\n").unwrap();
+    }
+    let text = std::fs::read_to_string(path).unwrap();
+    let got: serde_json::Value = serde_json::from_str(&text).unwrap();
+    assert_eq!(got, want, "schemas/analysis_tables.json is stale: rerun with SONOFRAG_BLESS=1 and review the diff");
+    // The writer's Arrow schema carries the same units.
+    for spec in TABLES {
+        let schema = sonofrag::record::parquet::arrow_schema(spec);
+        for c in spec.columns {
+            let f = schema.field_with_name(c.0).unwrap();
+            assert_eq!(f.metadata().get("unit").map(String::as_str), Some(c.2), "{}.{}", spec.name, c.0);
+        }
+    }
+}
