@@ -204,12 +204,13 @@ fn live_and_replayed_analysis_tables_are_byte_identical() {
 }
 
 #[test]
-fn more_fragments_at_200_than_at_100_m_per_s() {
-    // Same specimen and seed, same simulated time: the impact energy quadruples, so more beams
-    // break and the ball comes apart into more pieces. A strict inequality on N_f is the
-    // physical claim; the counts are printed.
+fn more_fragments_at_200_than_at_100_and_145_m_per_s() {
+    // Same specimen and seed, same simulated time: from 100 to 200 m/s the impact energy
+    // quadruples (1.9× from 145), so more beams break and the ball comes apart into more pieces
+    // (C08 §9: M_max falls and N_f rises above threshold). Strict inequalities on N_f are the
+    // physical claim; the counts are printed (measured: 11, 13, 26 fragments).
     let mut n = Vec::new();
-    for v in [100.0, 200.0] {
+    for v in [100.0, 145.0, 200.0] {
         let dir = out_dir(&format!("v{v}"));
         let (broken, masses) = run(v, standard(&dir, &AnalysisOptions::default()).unwrap());
         let run = read_fragment_table(&dir.join("fragments.parquet")).unwrap();
@@ -218,7 +219,8 @@ fn more_fragments_at_200_than_at_100_m_per_s() {
         eprintln!("v = {v} m/s: {broken} broken beams, {} fragments", run.masses_kg.len());
         n.push(run.masses_kg.len());
     }
-    assert!(n[1] > n[0], "N_f(200 m/s) = {} must exceed N_f(100 m/s) = {}", n[1], n[0]);
+    assert!(n[2] > n[0], "N_f(200 m/s) = {} must exceed N_f(100 m/s) = {}", n[2], n[0]);
+    assert!(n[2] > n[1], "N_f(200 m/s) = {} must exceed N_f(145 m/s) = {}", n[2], n[1]);
 }
 
 #[test]
