@@ -28,7 +28,7 @@ use super::{AnalysisOptions, DamageEnd, Pen, close, need_topology, to_vectors};
 use crate::analysis::damage::{AzimuthalCorrelation, DamageMap, PolarOrientation, damage_front};
 use crate::analysis::error::{AnalysisError, Result, bail};
 use crate::analysis::tables;
-use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
+use crate::bus::{Message, Topology};
 use crate::engine::state::FailureMode;
 use crate::record::parquet::{Cell, Table};
 
@@ -289,16 +289,4 @@ impl DamageStage {
     }
 }
 
-impl Stage for DamageStage {
-    fn name(&self) -> String {
-        "analysis-damage".into()
-    }
-
-    fn on_message(&mut self, msg: &Message) -> std::result::Result<(), StageError> {
-        Ok(self.handle(msg)?)
-    }
-
-    fn finish(self: Box<Self>) -> std::result::Result<StageOutput, StageError> {
-        Ok(StageOutput { files: (*self).close()?, value: None })
-    }
-}
+super::impl_stage!(DamageStage, "analysis-damage");

@@ -16,7 +16,7 @@ use std::path::{Path, PathBuf};
 use super::{AnalysisOptions, EnergyEnd, Pen, close};
 use crate::analysis::error::{AnalysisError, Result, bail};
 use crate::analysis::tables;
-use crate::bus::{Message, Stage, StageError, StageOutput};
+use crate::bus::Message;
 use crate::engine::energy::Energies;
 use crate::record::parquet::{Cell, Table};
 
@@ -132,16 +132,4 @@ impl EnergyStage {
     }
 }
 
-impl Stage for EnergyStage {
-    fn name(&self) -> String {
-        "analysis-energy".into()
-    }
-
-    fn on_message(&mut self, msg: &Message) -> std::result::Result<(), StageError> {
-        Ok(self.handle(msg)?)
-    }
-
-    fn finish(self: Box<Self>) -> std::result::Result<StageOutput, StageError> {
-        Ok(StageOutput { files: (*self).close()?, value: None })
-    }
-}
+super::impl_stage!(EnergyStage, "analysis-energy");

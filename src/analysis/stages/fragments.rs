@@ -19,7 +19,7 @@ use crate::analysis::error::{Result, bail};
 use crate::analysis::fragments::{FragmentStats, FragmentTracker, group_with_contacts};
 use crate::analysis::moments::mass_moments;
 use crate::analysis::tables::{self, meta};
-use crate::bus::{Frame, Message, Stage, StageError, StageOutput, Topology};
+use crate::bus::{Frame, Message, Topology};
 use crate::engine::neighbors::NeighborList;
 use crate::record::parquet::{Cell, Table, TableSpec};
 
@@ -137,19 +137,7 @@ impl FragmentStage {
     }
 }
 
-impl Stage for FragmentStage {
-    fn name(&self) -> String {
-        "analysis-fragments".into()
-    }
-
-    fn on_message(&mut self, msg: &Message) -> std::result::Result<(), StageError> {
-        Ok(self.handle(msg)?)
-    }
-
-    fn finish(self: Box<Self>) -> std::result::Result<StageOutput, StageError> {
-        Ok(StageOutput { files: (*self).close()?, value: None })
-    }
-}
+super::impl_stage!(FragmentStage, "analysis-fragments");
 
 /// Schema metadata of a fragment table: total and smallest particle mass (so that several runs'
 /// tables can be binned alike), the grouping, and the options.

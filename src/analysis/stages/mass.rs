@@ -21,7 +21,7 @@ use crate::analysis::mass_distribution::{
     q3_distribution,
 };
 use crate::analysis::tables::{self, meta};
-use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
+use crate::bus::{Message, Topology};
 use crate::record::parquet::{Cell, Table};
 
 pub struct MassStage {
@@ -72,19 +72,7 @@ impl MassStage {
     }
 }
 
-impl Stage for MassStage {
-    fn name(&self) -> String {
-        "analysis-mass".into()
-    }
-
-    fn on_message(&mut self, msg: &Message) -> std::result::Result<(), StageError> {
-        Ok(self.handle(msg)?)
-    }
-
-    fn finish(self: Box<Self>) -> std::result::Result<StageOutput, StageError> {
-        Ok(StageOutput { files: (*self).close()?, value: None })
-    }
-}
+super::impl_stage!(MassStage, "analysis-mass");
 
 /// The fragment masses of one realization.
 #[derive(Clone, Debug, PartialEq)]

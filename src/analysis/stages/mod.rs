@@ -16,6 +16,27 @@
 //! stages' end values through a [`Board`] that each of them fills in its `finish` (or leaves
 //! empty if it faulted: its pen is released when the stage is dropped).
 
+/// `impl Stage` for an analysis stage with `handle(&mut self, &Message) -> Result<()>` and
+/// `close(self) -> Result<Vec<PathBuf>>`: errors become stage faults, files the stage output.
+macro_rules! impl_stage {
+    ($ty:ty, $name:literal) => {
+        impl crate::bus::Stage for $ty {
+            fn name(&self) -> String {
+                $name.into()
+            }
+
+            fn on_message(&mut self, msg: &crate::bus::Message) -> std::result::Result<(), crate::bus::StageError> {
+                Ok(self.handle(msg)?)
+            }
+
+            fn finish(self: Box<Self>) -> std::result::Result<crate::bus::StageOutput, crate::bus::StageError> {
+                Ok(crate::bus::StageOutput { files: (*self).close()?, value: None })
+            }
+        }
+    };
+}
+pub(crate) use impl_stage;
+
 pub mod damage;
 pub mod energy;
 pub mod fragments;
@@ -163,7 +184,7 @@ impl AnalysisOptions {
         nonneg("touching_gap_m", o.touching_gap_m)?;
         count("mass_bins_per_decade", o.mass_bins_per_decade, 1000)?;
         nonneg("astrom_fit_m_min", o.astrom_fit_m_min)?;
-        if !(o.astrom_fit_m_max > o.astrom_fit_m_min) || o.astrom_fit_m_max.is_nan() {
+        if o.astrom_fit_m_max.is_nan() || o.astrom_fit_m_max <= o.astrom_fit_m_min {
             bail!(
                 "analysis.astrom_fit_m_max = {}: must be > astrom_fit_m_min = {}",
                 o.astrom_fit_m_max,

@@ -17,7 +17,7 @@ use std::sync::Arc;
 use super::{Board, close, need_topology};
 use crate::analysis::error::{AnalysisError, Result};
 use crate::analysis::tables;
-use crate::bus::{Message, RunStart, Stage, StageError, StageOutput, Topology};
+use crate::bus::{Message, RunStart, Topology};
 use crate::record::parquet::{Cell, Table};
 
 pub struct SummaryStage {
@@ -132,16 +132,4 @@ impl SummaryStage {
     }
 }
 
-impl Stage for SummaryStage {
-    fn name(&self) -> String {
-        "analysis-summary".into()
-    }
-
-    fn on_message(&mut self, msg: &Message) -> std::result::Result<(), StageError> {
-        Ok(self.handle(msg)?)
-    }
-
-    fn finish(self: Box<Self>) -> std::result::Result<StageOutput, StageError> {
-        Ok(StageOutput { files: (*self).close()?, value: None })
-    }
-}
+super::impl_stage!(SummaryStage, "analysis-summary");
