@@ -299,3 +299,194 @@ fn analysis_table_schemas_match_the_schema_file() {
         }
     }
 }
+
+/// Six 1 kg particles (radius 0.1 m) on a ring of radius 1 m about the z axis at azimuths
+/// k·60°, joined in a cycle by beams k = (k, k+1 mod 6). Particles 0 and 1 sit at z = 0.2 m, the
+/// others at z = 1 m; the plate is at z = 0.
+fn ring_positions() -> Vec<[f64; 3]> {
+    (0..6)
+        .map(|k| {
+            let phi = (k as f64 * 60.0).to_radians();
+            [phi.cos(), phi.sin(), if k < 2 { 0.2 } else { 1.0 }]
+        })
+        .collect()
+}
+
+#[test]
+fn constructed_run_gives_the_hand_computed_tables() {
+    use sonofrag::bus::{EnergySample, Frame, TargetState, Topology};
+    use sonofrag::engine::energy::Energies;
+    use sonofrag::engine::simulation::BeamFailure;
+    use sonofrag::engine::state::FailureMode;
+
+    let dir = out_dir("constructed");
+    let options = AnalysisOptions {
+        azimuth_bins: 35, // π/35: the 60° separations fall inside bin 11, not on an edge
+        damage_window_s: 2e-6,
+        front_window_s: 1e-6,
+        ..Default::default()
+    };
+    let pos = ring_positions();
+    let ends: Vec<[u32; 2]> = (0..6).map(|k| [k, (k + 1) % 6]).collect();
+    let frame = |step: u64, t: f64| {
+        Message::Frame(Arc::new(Frame {
+            step,
+            time_s: t,
+            position_m: pos.clone(),
+            orientation: vec![[1.0, 0.0, 0.0, 0.0]; 6],
+            velocity_m_per_s: vec![[0.0; 3]; 6],
+            angular_velocity_rad_per_s: vec![[0.0; 3]; 6],
+        }))
+    };
+    let energy = |step: u64, plate: f64, breakage: f64| {
+        Message::EnergySample(EnergySample {
+            step,
+            energies: Energies {
+                time_s: step as f64 * 1e-6,
+                kinetic_translational_j: 10.0 - breakage,
+                plate_work_j: plate,
+                contact_damping_dissipated_j: if step > 0 { 0.5 } else { 0.0 },
+                breakage_dissipated_j: breakage,
+                ..Default::default()
+            },
+        })
+    };
+    let mut msgs = vec![
+        Message::RunStart(Arc::new(RunStart {
+            scene_name: "constructed".into(),
+            scene_toml: "name = \"constructed\"\n[material]\nbeam_diameter_m = 0.02\n".into(),
+            seeds: BTreeMap::new(),
+            specimen_hash: None,
+            program_version: PROGRAM_VERSION.into(),
+            time_step_s: 1e-6,
+        })),
+        Message::Topology(Arc::new(Topology {
+            radius_m: vec![0.1; 6],
+            mass_kg: vec![1.0; 6],
+            beam_ends: ends.clone(),
+            rest_length_m: vec![1.0; 6],
+            strain_threshold: vec![0.01; 6],
+            bending_threshold_rad: vec![0.1; 6],
+            intact: vec![true; 6],
+        })),
+        frame(0, 0.0),
+        energy(0, 0.0, 0.0),
+        Message::TargetState(TargetState {
+            step: 0,
+            time_s: 0.0,
+            plate_height_m: 0.0,
+            plate_velocity_m_per_s: 0.0,
+            plate_force_n: 0.0,
+            touching_particles: 0,
+        }),
+    ];
+    // Beam k breaks at (k + 1.5) µs: modes tension, tension, compression, bending ×3.
+    let modes = [(FailureMode::Strain, 0.02), (FailureMode::Strain, 0.02), (FailureMode::Strain, -0.02)];
+    // Plate work 0, 1, 3, 2, 4 J at 0..4 µs, then constant: 5 J pumped in, 1 J taken out.
+    let plate = [0.0, 1.0, 3.0, 2.0, 4.0, 4.0, 4.0, 4.0];
+    for step in 1..=7u64 {
+        if step >= 2 {
+            let k = step as usize - 2;
+            let [i, j] = ends[k];
+            let mid: Vec<f64> = (0..3).map(|c| 0.5 * (pos[i as usize][c] + pos[j as usize][c])).collect();
+            let (mode, strain) = modes.get(k).copied().unwrap_or((FailureMode::Bending, 0.001));
+            msgs.push(Message::BeamFailed(BeamFailure {
+                step,
+                time_s: (k as f64 + 1.5) * 1e-6,
+                beam: k as u32,
+                ends: [i, j],
+                midpoint_m: [mid[0], mid[1], mid[2]],
+                strain,
+                theta_i_rad: 0.0,
+                theta_j_rad: 0.0,
+                strain_term: 1.0,
+                bending_term: 0.5,
+                mode,
+                energy_j: 1.0,
+            }));
+        }
+        msgs.push(energy(step, plate[step as usize], (step as f64 - 1.0).max(0.0)));
+        if step == 4 {
+            msgs.push(frame(4, 4e-6)); // after the breaks at 1.5, 2.5, 3.5 µs
+        }
+    }
+    msgs.push(frame(7, 7e-6));
+    let mut publisher = Publisher::new(standard(&dir, &options).unwrap(), 4).unwrap();
+    for m in msgs {
+        publisher.publish(m);
+    }
+    let report = publisher.finish();
+    assert!(report.is_ok(), "{:?}", report.faults());
+    let t = |name: &str| dir.join(format!("{name}.parquet"));
+    // Tolerance for the hand-computed values: a few roundings of numbers of order 1.
+    let close = |a: f64, b: f64| (a - b).abs() < 1e-12 * b.abs().max(1.0);
+
+    // Fragments. At 4 µs beams 0–2 are broken: {1}, {2}, {3, 4, 5, 0} → m = 1/6, 1/6, 2/3;
+    // M_1 = 1/3, M_2 = 1/18, M_2/M_1 = 1/6. At 7 µs all six beams are broken: six singletons.
+    let nf = f64_column(&t("fragment_history"), "m_max");
+    assert_eq!(nf.len(), 3);
+    assert_eq!(nf[0], 1.0);
+    assert!(close(nf[1], 2.0 / 3.0));
+    let m2 = f64_column(&t("fragment_history"), "m2");
+    let mean = f64_column(&t("fragment_history"), "mean_mass");
+    assert!(close(m2[1], 1.0 / 18.0) && close(mean[1], 1.0 / 6.0), "{m2:?} {mean:?}");
+    assert!(mean[0].is_nan(), "M_2/M_1 is undefined for one fragment");
+    assert_eq!(f64_column(&t("fragments"), "mass_kg"), vec![1.0; 6]);
+    let sep = f64_column(&t("fragments"), "separation_time_s");
+    assert!(sep[0].is_nan(), "fragment 0 existed from the start");
+    assert_eq!(sep.iter().filter(|s| !s.is_nan()).count(), 5);
+
+    // Damage: breaks at azimuths 30° + k·60°: g(θ) has 6 of its 15 pairs at 60°, the first peak
+    // beyond 20° is the centre of bin 11 of 35.
+    let s = t("analysis_summary");
+    let peak = f64_column(&s, "azimuthal_peak_rad")[0];
+    assert!(close(peak, 11.5 * std::f64::consts::PI / 35.0), "peak {peak}");
+    let scope = str_column(&t("azimuthal_correlation"), "scope");
+    assert_eq!(scope.len(), 4 * 2 * 35, "4 windows of 2 µs up to 7 µs, two scopes");
+    let g = f64_column(&t("azimuthal_correlation"), "g");
+    assert!(close(g[g.len() - 35 + 11], 6.0 * 35.0 / 15.0), "cumulative g at 60°");
+    // Polar angles (initial axes): beams 1 and 5 climb 0.8 m over 1 m, |cos θ| = 0.8/√1.64 =
+    // 0.625 (bin 6 of 10); the other four are horizontal (bin 0).
+    let beams = sonofrag_u64(&t("polar_orientation"), "beams");
+    let last: Vec<u64> = beams[beams.len() - 10..].to_vec();
+    assert_eq!(last, vec![4, 0, 0, 0, 0, 0, 2, 0, 0, 0]);
+    let map_broken: u64 = sonofrag_u64(&t("damage_map"), "broken_beams").iter().sum();
+    let map_initial: u64 = sonofrag_u64(&t("damage_map"), "initial_beams").iter().sum();
+    assert_eq!((map_broken, map_initial), (6, 6));
+    // Front: at t = 2 µs the window (1, 2] µs holds the break of beam 0, midpoint height 0.2 m.
+    let front_t = f64_column(&t("damage_front"), "time_s");
+    let front_h = f64_column(&t("damage_front"), "max_height_m");
+    assert_eq!(front_t.len(), 7);
+    assert!(close(front_t[1], 2e-6) && close(front_h[1], 0.2), "{front_t:?} {front_h:?}");
+    assert!(front_h[0].is_nan(), "no break in (0, 1] µs");
+    for (col, want) in
+        [("tension_failures", 2), ("compression_failures", 1), ("bending_failures", 3), ("contact_zone_failures", 1)]
+    {
+        assert_eq!(sonofrag_u64(&s, col), vec![want], "{col}");
+    }
+
+    // Energy: 5 J pumped in, 1 J out; breakage 6 J over 6 beams; all six broken beams separate
+    // final fragments, so A_new = 2 · 6 · π (0.02 m)²/4.
+    let bal = t("energy_balance");
+    assert_eq!(*f64_column(&bal, "plate_work_in_j").last().unwrap(), 5.0);
+    assert_eq!(*f64_column(&bal, "plate_work_out_j").last().unwrap(), 1.0);
+    assert_eq!(f64_column(&s, "plate_work_in_j"), vec![5.0]);
+    assert!(close(f64_column(&s, "breakage_per_broken_beam_j")[0], 1.0));
+    assert!(close(f64_column(&s, "dissipated_per_broken_beam_j")[0], 6.5 / 6.0));
+    assert_eq!(sonofrag_u64(&s, "surface_beams"), vec![6]);
+    let area = 2.0 * 6.0 * std::f64::consts::PI * 0.02f64.powi(2) / 4.0;
+    assert!(close(f64_column(&s, "new_surface_m2")[0], area));
+    assert!(close(f64_column(&s, "last_break_time_s")[0], 6.5e-6));
+}
+
+fn sonofrag_u64(path: &Path, name: &str) -> Vec<u64> {
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut out = Vec::new();
+    for batch in b.build().unwrap() {
+        let batch = batch.unwrap();
+        let c = batch.column_by_name(name).unwrap();
+        let c = c.as_any().downcast_ref::<arrow::array::UInt64Array>().unwrap();
+        out.extend(c.values().iter().copied());
+    }
+    out
+}

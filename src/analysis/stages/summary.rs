@@ -63,11 +63,7 @@ impl SummaryStage {
         // Waits until every other stage of the set has finished (or been dropped).
         let v = self.board.wait();
         let nan = f64::NAN;
-        let beam_diameter_m = self
-            .run_start
-            .as_ref()
-            .and_then(|r| crate::scene::Scene::from_toml(&r.scene_toml, "RunStart.scene_toml").ok())
-            .map_or(nan, |s| s.material.beam_diameter_m);
+        let beam_diameter_m = self.run_start.as_ref().map_or(nan, |r| beam_diameter_m(&r.scene_toml));
         let surface_beams = match (&v.fragments, &self.topology) {
             (Some(f), Some(t)) if f.labels.len() == t.particle_count() => self
                 .broken
@@ -133,3 +129,15 @@ impl SummaryStage {
 }
 
 super::impl_stage!(SummaryStage, "analysis-summary");
+
+/// `material.beam_diameter_m` of a scene's TOML text (the scene's default when the scene does not
+/// set it); NaN if the text does not parse. Only the `[material]` table is read, so a scene the
+/// engine accepts always yields its beam diameter here.
+fn beam_diameter_m(scene_toml: &str) -> f64 {
+    #[derive(serde::Deserialize)]
+    struct MaterialOnly {
+        #[serde(default)]
+        material: crate::scene::Material,
+    }
+    toml::from_str::<MaterialOnly>(scene_toml).map_or(f64::NAN, |s| s.material.beam_diameter_m)
+}
