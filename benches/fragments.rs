@@ -8,7 +8,9 @@
 //! - per frame: a `Frame` message (moments over the current fragments and one history row), at
 //!   each tenth;
 //! - a planar crack: every beam crossing the plane x = 0, in order of |y| + |z| from the axis,
-//!   which ends in one split into two halves of ~11 000 particles.
+//!   which ends in one split into two halves of ~11 000 particles;
+//! - the whole `standard()` set on a synthetic paper-size run (all beams broken over 100 µs):
+//!   each stage's message handling and its finish (table writing).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -16,9 +18,10 @@ use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sonofrag::analysis::AnalysisOptions;
 use sonofrag::analysis::stages::fragments::FragmentStage;
-use sonofrag::bus::{Frame, Message, Stage, Topology};
+use sonofrag::analysis::{AnalysisOptions, standard};
+use sonofrag::bus::{EnergySample, Frame, Message, Stage, TargetState, Topology};
+use sonofrag::engine::energy::Energies;
 use sonofrag::engine::simulation::{BeamFailure, Simulation};
 use sonofrag::engine::state::FailureMode;
 use sonofrag::scene::{Scene, build};
@@ -84,38 +87,49 @@ fn main() {
         }
         us(t.elapsed(), frames_per_probe)
     };
-    println!("\nrandom break order, by tenths of the beams:");
-    println!("  broken    fragments   us/break (mean)   us/break (worst)   us/frame");
-    println!("  {:>6}   {:>9}   {:>15}   {:>16}   {:>8.2}", 0, 1, "-", "-", probe(&mut stage));
+    println!("\nrandom break order, by tenths of the beams (per-break percentiles: a shared machine");
+    println!("preempts the bench thread now and then, which shows in the max, not in the median):");
+    println!("  broken  fragments  us/break: mean   p50    p99     max  us/frame");
+    println!("  {:>6}  {:>9}  {:>14}  {:>5}  {:>5}  {:>6}  {:>8.2}", 0, 1, "-", "-", "-", "-", probe(&mut stage));
     let mut total = Duration::ZERO;
-    let mut worst_all = Duration::ZERO;
+    let mut all = Vec::with_capacity(nb);
+    let mut each = Vec::with_capacity(nb / 10 + 1);
+    let pct = |v: &mut Vec<f64>, q: f64| {
+        v.sort_by(f64::total_cmp);
+        v[((v.len() - 1) as f64 * q).round() as usize]
+    };
     for tenth in 0..10 {
         let chunk = &order[tenth * nb / 10..(tenth + 1) * nb / 10];
-        let mut worst = Duration::ZERO;
+        each.clear();
         let t = Instant::now();
         for (k, &beam) in chunk.iter().enumerate() {
             let tb = Instant::now();
             stage.on_message(&failure(beam, topo.beam_ends[beam], k as f64 * 1e-9)).unwrap();
-            worst = worst.max(tb.elapsed());
+            each.push(tb.elapsed().as_secs_f64() * 1e6);
         }
         let d = t.elapsed();
         total += d;
-        worst_all = worst_all.max(worst);
+        all.extend_from_slice(&each);
         let nf = stage.tracker().unwrap().n_fragments();
+        let (p50, p99, max) = (pct(&mut each, 0.5), pct(&mut each, 0.99), pct(&mut each, 1.0));
         println!(
-            "  {:>6}   {:>9}   {:>15.3}   {:>16.1}   {:>8.2}",
+            "  {:>6}  {:>9}  {:>14.3}  {:>5.2}  {:>5.1}  {:>6.0}  {:>8.2}",
             (tenth + 1) * nb / 10,
             nf,
             us(d, chunk.len()),
-            worst.as_secs_f64() * 1e6,
+            p50,
+            p99,
+            max,
             probe(&mut stage)
         );
     }
     println!(
-        "  all {nb} breaks: {:.1} ms, mean {:.3} us/break, worst {:.1} us",
+        "  all {nb} breaks: {:.1} ms, mean {:.3} us/break, p50 {:.2} us, p99 {:.1} us, max {:.0} us",
         total.as_secs_f64() * 1e3,
         us(total, nb),
-        worst_all.as_secs_f64() * 1e6
+        pct(&mut all, 0.5),
+        pct(&mut all, 0.99),
+        pct(&mut all, 1.0)
     );
     drop(stage);
 
@@ -152,5 +166,63 @@ fn main() {
         per_frame
     );
     drop(stage);
+
+    // The whole standard set on a synthetic paper-size run: every beam broken in the random
+    // order above, spread evenly over 100 µs, a frame every 1 µs, an energy sample and a plate
+    // state every 0.1 µs. Each stage is driven on this thread in turn, so the times add up to
+    // what one stage thread costs; finish writes the tables (damage: 50 windows of 2 µs).
+    let mut msgs = vec![Message::Topology(topo.clone())];
+    let t_end = 100e-6;
+    let (n_frames, n_samples) = (100usize, 1000usize);
+    let mut k_break = 0;
+    for s in 0..=n_samples {
+        let t = s as f64 * t_end / n_samples as f64;
+        while k_break < nb && (k_break as f64 + 0.5) * t_end / nb as f64 <= t {
+            let beam = order[k_break];
+            let [i, j] = topo.beam_ends[beam];
+            let (a, c) = (frame.position_m[i as usize], frame.position_m[j as usize]);
+            if let Message::BeamFailed(mut f) = failure(beam, [i, j], (k_break as f64 + 0.5) * t_end / nb as f64) {
+                f.midpoint_m = [0.5 * (a[0] + c[0]), 0.5 * (a[1] + c[1]), 0.5 * (a[2] + c[2])];
+                msgs.push(Message::BeamFailed(f));
+            }
+            k_break += 1;
+        }
+        let e = Energies { time_s: t, kinetic_translational_j: 1.0, ..Default::default() };
+        msgs.push(Message::EnergySample(EnergySample { step: s as u64, energies: e }));
+        msgs.push(Message::TargetState(TargetState {
+            step: s as u64,
+            time_s: t,
+            plate_height_m: -1e-3,
+            plate_velocity_m_per_s: 0.0,
+            plate_force_n: 0.0,
+            touching_particles: 0,
+        }));
+        if s % (n_samples / n_frames) == 0 {
+            let mut f = (*frame).clone();
+            f.time_s = t;
+            msgs.push(Message::Frame(Arc::new(f)));
+        }
+    }
+    println!(
+        "
+standard analysis set, synthetic paper-size run ({} messages, {nb} breaks):",
+        msgs.len()
+    );
+    println!("  stage                 on_message total   finish (tables)");
+    let stages = standard(&dir, &AnalysisOptions::default()).expect("stages");
+    let mut handled = Vec::new();
+    for mut stage in stages {
+        let t = Instant::now();
+        for m in &msgs {
+            stage.on_message(m).unwrap();
+        }
+        handled.push((stage, t.elapsed()));
+    }
+    for (stage, d) in handled {
+        let name = stage.name();
+        let t = Instant::now();
+        stage.finish().expect("finish");
+        println!("  {name:<20} {:>12.1} ms   {:>10.1} ms", d.as_secs_f64() * 1e3, t.elapsed().as_secs_f64() * 1e3);
+    }
     let _ = std::fs::remove_dir_all(Path::new(&dir));
 }
