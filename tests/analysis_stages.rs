@@ -490,3 +490,74 @@ fn sonofrag_u64(path: &Path, name: &str) -> Vec<u64> {
     }
     out
 }
+
+#[test]
+fn mass_tables_fit_a_sampled_astrom_distribution_from_the_default_start() {
+    // 40 realizations × 4000 fragments from seed Eq. 1 with τ = 5/3, β = 0.99, m̄0 = 0.02,
+    // m̄1 = 0.08 (the seed's 145 m/s regime) on [1/22013, 1], as a mixture: the power-law part by
+    // inverse CDF of m^−τ thinned by exp(−m/m̄0), the exponential part by inverse CDF of the
+    // truncated exponential, each picked with its exact weight. `write_mass_tables` fits from the
+    // default start (β = 0.5, m̄0 = 0.02, m̄1 = 0.08, amplitude from the counts), so this checks
+    // the stage's wiring of the fit. Criterion: both fits "ok", the free τ and the fixed β within
+    // 4σ of the truth (4σ: the seed is fixed, and a wrong normaliser or start scaling would miss
+    // by many σ); Q3's Weibull fit "ok".
+    use rand::{Rng, SeedableRng};
+    let (tau, beta, m0, m1): (f64, f64, f64, f64) = (5.0 / 3.0, 0.99, 0.02, 0.08);
+    let a: f64 = 1.0 / 22013.0;
+    // ∫_a^1 m^−τ e^{−m/m̄0} dm by Simpson in ln m (2000 panels, relative error ≪ 1e-6).
+    let n = 2000;
+    let (u0, h) = (a.ln(), -a.ln() / n as f64);
+    let f = |u: f64| (u * (1.0 - tau)).exp() * (-u.exp() / m0).exp();
+    let simpson: f64 = (0..=n)
+        .map(|i| f(u0 + i as f64 * h) * [1.0, 4.0, 2.0][if i == 0 || i == n { 0 } else { 1 + (i % 2 == 0) as usize }])
+        .sum::<f64>()
+        * h
+        / 3.0;
+    let w_pow = (1.0 - beta) * simpson;
+    let w_exp = beta * m1 * ((-a / m1).exp() - (-1.0 / m1).exp());
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+    let mut hist = sonofrag::analysis::mass_distribution::MassHistogram::new(
+        sonofrag::analysis::mass_distribution::LogBins::new(a, 1.0, 10).unwrap(),
+    );
+    let mut all = Vec::new();
+    let (ea, e1) = (a.powf(1.0 - tau), 1.0f64);
+    let (x0, x1) = ((-a / m1).exp(), (-1.0 / m1).exp());
+    for _ in 0..40 {
+        let mut sample = Vec::with_capacity(4000);
+        while sample.len() < 4000 {
+            if rng.random::<f64>() * (w_pow + w_exp) < w_pow {
+                let m = (ea + rng.random::<f64>() * (e1 - ea)).powf(1.0 / (1.0 - tau));
+                if rng.random::<f64>() < (-m / m0).exp() {
+                    sample.push(m);
+                }
+            } else {
+                sample.push(-m1 * (x0 - rng.random::<f64>() * (x0 - x1)).ln());
+            }
+        }
+        hist.add_realization(&sample).unwrap();
+        all.extend(sample);
+    }
+    let dir = out_dir("mass_fit");
+    let (files, end) =
+        sonofrag::analysis::stages::mass::write_mass_tables(&dir, &hist, &all, &AnalysisOptions::default()).unwrap();
+    assert_eq!(files.len(), 4);
+    assert_eq!(str_column(&dir.join("astrom_fit.parquet"), "status"), vec!["ok", "ok"]);
+    assert_eq!(str_column(&dir.join("q3_weibull_fit.parquet"), "status"), vec!["ok"]);
+    assert!((end.free.tau - tau).abs() < 4.0 * end.free_sigma.tau, "τ = {} ± {}", end.free.tau, end.free_sigma.tau);
+    assert!(
+        (end.fixed.beta - beta).abs() < 4.0 * end.fixed_sigma.beta,
+        "β = {} ± {}",
+        end.fixed.beta,
+        end.fixed_sigma.beta
+    );
+    assert!(end.free_sigma.tau > 0.0 && end.fixed_sigma.beta > 0.0);
+    // The table metadata carries the edges and the normalisation.
+    let b =
+        ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(dir.join("mass_distribution.parquet")).unwrap())
+            .unwrap();
+    let md = b.schema().metadata();
+    let edges: Vec<f64> = serde_json::from_str(&md[tables::meta::BIN_EDGES]).unwrap();
+    assert_eq!(edges, hist.bins.edges);
+    assert_eq!(md[tables::meta::NORMALISATION], "per_realization");
+    assert_eq!(md[tables::meta::NORMALISER], "40.0");
+}
