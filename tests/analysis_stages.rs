@@ -5,6 +5,8 @@
 //! sum to the specimen mass), the multi-run F(m) accumulation, option errors, and the schema
 //! file against the code.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -560,4 +562,26 @@ fn mass_tables_fit_a_sampled_astrom_distribution_from_the_default_start() {
     assert_eq!(edges, hist.bins.edges);
     assert_eq!(md[tables::meta::NORMALISATION], "per_realization");
     assert_eq!(md[tables::meta::NORMALISER], "40.0");
+}
+
+#[test]
+fn analysis_tables_do_not_depend_on_the_thread_count() {
+    // The same scene in a 1-thread and a 2-thread rayon pool (the engine's parallel loops use
+    // deterministic reductions): every analysis table byte-identical.
+    let options = AnalysisOptions { group_touching_fragments: true, ..Default::default() };
+    let dirs: Vec<PathBuf> = [1, 2]
+        .iter()
+        .map(|&threads| {
+            let dir = out_dir(&format!("threads{threads}"));
+            let stages = standard(&dir, &options).unwrap();
+            common::in_pool(threads, || run(145.0, stages));
+            dir
+        })
+        .collect();
+    let files = parquet_files(&dirs[0]);
+    assert_eq!(files.len(), TABLES.len());
+    assert_eq!(parquet_files(&dirs[1]), files);
+    for f in &files {
+        assert!(std::fs::read(dirs[0].join(f)).unwrap() == std::fs::read(dirs[1].join(f)).unwrap(), "{f} differs");
+    }
 }

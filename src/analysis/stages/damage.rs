@@ -133,7 +133,11 @@ impl DamageStage {
 
     fn close(mut self) -> Result<Vec<PathBuf>> {
         let topo = need_topology(&self.topology, "damage stage", "finish")?.clone();
-        let Some(reference) = self.reference.take() else { bail!("damage stage: the run had no Frame message") };
+        let Some(reference) = self.reference.take() else {
+            bail!(
+                "damage stage: the run had no Frame message (it needs the initial configuration: publish frames, frame interval > 0)"
+            )
+        };
         let o = &self.options;
         let plate0 = self.initial_plate_m.unwrap_or(reference.lowest_m);
         let ends = &topo.beam_ends;

@@ -86,7 +86,7 @@ impl EnergyStage {
     fn close(mut self) -> Result<Vec<PathBuf>> {
         let mut files = vec![close(self.table)?];
         let (Some(first), Some(last)) = (self.first, self.last) else {
-            bail!("energy stage: the run had no EnergySample message");
+            bail!("energy stage: the run had no EnergySample message (publish energies, energy interval > 0)");
         };
         // Sources are counted from the first sample on, so the first sample's work and
         // dissipation (zero in a fresh run) are subtracted.

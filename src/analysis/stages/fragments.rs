@@ -101,7 +101,11 @@ impl FragmentStage {
         let (Some(topo), Some(tracker)) = (&self.topology, &self.tracker) else {
             bail!("fragment stage: the run had no Topology message");
         };
-        let Some(frame) = &self.last_frame else { bail!("fragment stage: the run had no Frame message") };
+        let Some(frame) = &self.last_frame else {
+            bail!(
+                "fragment stage: the run had no Frame message (the fragment table needs the final positions: publish frames, frame interval > 0)"
+            )
+        };
         let (mut pos, mut vel) = (Vec::new(), Vec::new());
         to_vectors(&frame.position_m, &mut pos);
         to_vectors(&frame.velocity_m_per_s, &mut vel);
