@@ -35,6 +35,26 @@ enum Command {
     },
     /// Check a scene and print every problem, without running it.
     Check { scene: PathBuf },
+    /// Build a specimen by the paper's recipe (model.md §7) and write it with its quality report.
+    Specimen {
+        /// Output folder (particles.arrow, beams.arrow, quality.json).
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// sphere (default) or bar.
+        #[arg(long, value_parser = ["sphere", "bar"])]
+        shape: Option<String>,
+        /// A TOML recipe with any of the build options (src/specimen/recipe.rs).
+        #[arg(long)]
+        recipe: Option<PathBuf>,
+        /// Ball diameter [m].
+        #[arg(long)]
+        diameter_m: Option<f64>,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -46,6 +66,17 @@ fn main() -> ExitCode {
         }
     }
     match cli.command {
+        Command::Specimen { out, seed, shape, recipe, diameter_m, quiet } => {
+            use sonofrag::specimen::recipe::{RecipeShape, command};
+            let shape = shape.map(|s| if s == "bar" { RecipeShape::Bar } else { RecipeShape::Sphere });
+            match command(&out, seed, shape, recipe.as_deref(), diameter_m, !quiet) {
+                Ok(_) => ExitCode::SUCCESS,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
         Command::Impact { scene, out, quiet } => {
             let scene = match sonofrag::scene::Scene::load(&scene) {
                 Ok(s) => s,

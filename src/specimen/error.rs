@@ -15,6 +15,10 @@ pub enum SpecimenError {
     Format { path: String, reason: String },
     /// The content hash stored in the file does not match the data read back.
     HashMismatch { path: String, stored: String, computed: String },
+    /// A recipe file that cannot be read or parsed.
+    Recipe { path: String, reason: String },
+    /// The packing dynamics went wrong (a non-finite state).
+    Dynamics(String),
 }
 
 impl SpecimenError {
@@ -38,6 +42,8 @@ impl fmt::Display for SpecimenError {
                 f,
                 "{path}: content hash mismatch (stored {stored}, computed {computed}): the data are corrupted"
             ),
+            Self::Recipe { path, reason } => write!(f, "{path}: not a valid specimen recipe: {reason}"),
+            Self::Dynamics(m) => write!(f, "specimen packing failed: {m}"),
         }
     }
 }

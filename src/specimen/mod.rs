@@ -7,14 +7,16 @@
 //! Stages of model.md §7 covered here: the starting lattice (step 1, [`lattice`]), the Delaunay
 //! bonding (step 4, [`delaunay`]), trimming (step 7, [`lattice::trim`]), the checks of step 8
 //! ([`quality`]), the random rotation and threshold redraw of step 9 ([`transform`],
-//! [`thresholds`]) and the specimen file ([`file`]). The dynamic packing (steps 2, 3, 5) needs the
-//! engine's contact kernels and is not here.
+//! [`thresholds`]) and the specimen file ([`file`]). The dynamic packing (steps 2, 3, 5) is in
+//! [`packing`], and [`recipe`] runs the whole of §7 with its options.
 
 pub mod delaunay;
 pub mod error;
 pub mod file;
 pub mod lattice;
+pub mod packing;
 pub mod quality;
+pub mod recipe;
 pub mod stats;
 pub mod thresholds;
 pub mod transform;

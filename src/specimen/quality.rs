@@ -81,6 +81,27 @@ pub struct QualityReport {
     pub radial_alignment: f64,
     pub radial_alignment_isotropic: f64,
     pub radial_alignment_std_error: f64,
+    /// The same over the beams whose midpoint lies more than one D1 from the surface (the trim
+    /// removes more radial than tangential beams at the surface, so the whole-specimen value
+    /// carries a surface bias the bulk value does not), and its standard error.
+    pub radial_alignment_bulk: f64,
+    pub radial_alignment_bulk_std_error: f64,
+    /// ⟨|u_x|⟩, ⟨|u_y|⟩, ⟨|u_z|⟩ of the beam axes: ½ each for isotropy, standard error as for
+    /// the radial alignment. Memory of the starting cubic lattice shows here.
+    pub axis_alignment: [f64; 3],
+    /// The χ² test restricted to the bulk beams (midpoint more than one D1 deep): the surface
+    /// layer's tangential beams are isotropic only on average over the whole surface, which
+    /// correlates them in patches and inflates χ² beyond its multinomial law.
+    pub orientation_bulk_chi2: f64,
+    pub orientation_bulk_p_value: f64,
+    pub n_bulk_beams: usize,
+    /// The χ² test on one beam per particle (the first beam, in file order, of which it is end
+    /// i), so that no two directions share a particle: nearer the independent draws the χ² law
+    /// assumes. docs/decisions.md ("Specimen packing") gives the measured inflation of the
+    /// all-beam χ² of a finite packing.
+    pub orientation_per_particle_chi2: f64,
+    pub orientation_per_particle_p_value: f64,
+    pub n_per_particle_beams: usize,
 }
 
 /// Volume of the intersection of a sphere of radius r with a ball of radius R whose centres are
@@ -202,6 +223,10 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
     let mut dirs = Vec::with_capacity(nb);
     let mut radial_sum = 0.0;
     let mut radial_n = 0usize;
+    let mut bulk_sum = 0.0;
+    let mut bulk_n = 0usize;
+    let mut axis_sum = [0.0; 3];
+    let mut bulk_dirs = Vec::new();
     for &[i, j] in &s.beams {
         let (a, b) = (&s.pos_m[i as usize], &s.pos_m[j as usize]);
         let d = [b[0] - a[0], b[1] - a[1], b[2] - a[2]];
@@ -215,9 +240,18 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
         let m = [0.5 * (a[0] + b[0]) - c[0], 0.5 * (a[1] + b[1]) - c[1], 0.5 * (a[2] + b[2]) - c[2]];
         let mr = (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
         // A midpoint at the centre has no radial direction; 1e-9 D1 is far below any spacing.
+        for a in 0..3 {
+            axis_sum[a] += u[a].abs();
+        }
         if mr > 1e-9 * p.d1_m {
-            radial_sum += ((u[0] * m[0] + u[1] * m[1] + u[2] * m[2]) / mr).abs();
+            let cos = ((u[0] * m[0] + u[1] * m[1] + u[2] * m[2]) / mr).abs();
+            radial_sum += cos;
             radial_n += 1;
+            if 0.5 * (depth[i as usize] + depth[j as usize]) > p.d1_m {
+                bulk_sum += cos;
+                bulk_n += 1;
+                bulk_dirs.push(u);
+            }
         }
     }
     let lmin = lengths.iter().copied().fold(f64::INFINITY, f64::min);
@@ -231,6 +265,19 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
         counts[(((l - lmin) / width) as usize).min(nbins - 1)] += 1;
     }
     let (chi2, dof, pval) = orientation_chi2(&dirs, p.cos_theta_bins, p.phi_bins);
+    let mut first = vec![usize::MAX; np];
+    for (b, &[i, _]) in s.beams.iter().enumerate() {
+        if first[i as usize] == usize::MAX {
+            first[i as usize] = b;
+        }
+    }
+    let per_particle: Vec<[f64; 3]> = first.iter().filter(|&&b| b != usize::MAX).map(|&b| dirs[b]).collect();
+    let (pp_chi2, _, pp_pval) = orientation_chi2(&per_particle, p.cos_theta_bins, p.phi_bins);
+    let (bulk_chi2, _, bulk_pval) = if bulk_dirs.is_empty() {
+        (f64::NAN, dof, f64::NAN)
+    } else {
+        orientation_chi2(&bulk_dirs, p.cos_theta_bins, p.phi_bins)
+    };
 
     Ok(QualityReport {
         n_particles: np,
@@ -253,6 +300,15 @@ pub fn quality_report(s: &Specimen, p: &QualityParams) -> Result<QualityReport, 
         radial_alignment: if radial_n > 0 { radial_sum / radial_n as f64 } else { f64::NAN },
         radial_alignment_isotropic: 0.5,
         radial_alignment_std_error: (1.0f64 / 12.0).sqrt() / (radial_n.max(1) as f64).sqrt(),
+        radial_alignment_bulk: if bulk_n > 0 { bulk_sum / bulk_n as f64 } else { f64::NAN },
+        radial_alignment_bulk_std_error: (1.0f64 / 12.0).sqrt() / (bulk_n.max(1) as f64).sqrt(),
+        axis_alignment: axis_sum.map(|x| x / nb as f64),
+        orientation_bulk_chi2: bulk_chi2,
+        orientation_bulk_p_value: bulk_pval,
+        n_bulk_beams: bulk_dirs.len(),
+        orientation_per_particle_chi2: pp_chi2,
+        orientation_per_particle_p_value: pp_pval,
+        n_per_particle_beams: per_particle.len(),
     })
 }
 
