@@ -116,16 +116,16 @@ impl Default for Recipe {
             packing_contact_modulus_pa: 1e8,
             gas_speed_m_per_s: 5.0,
             gas_travel_over_spacing: 10.0,
-            time_step_over_collision_time: 0.1,
+            time_step_over_collision_time: 0.2,
             field_acceleration_m_per_s2: 5000.0,
             collapse_damping_ratio: 0.5,
             collapse_background_damping_per_s: 2000.0,
-            rest_kinetic_energy_ratio: 1e-4,
+            rest_kinetic_energy_ratio: 1e-3,
             collapse_max_steps: 100_000,
-            ramp_beam_modulus_pa: 1e7,
+            ramp_beam_modulus_pa: 1e6,
             ramp_stages: 10,
-            ramp_steps_per_stage: 100,
-            max_beam_length_over_contact: None,
+            ramp_steps_per_stage: 50,
+            max_beam_length_over_contact: Some(1.37),
             containment: Containment::Centre,
         }
     }
@@ -179,7 +179,7 @@ impl Recipe {
         check("packing_contact_modulus_pa", self.packing_contact_modulus_pa, 1e3, 1e12)?;
         check("gas_speed_m_per_s", self.gas_speed_m_per_s, 1e-3, 1e3)?;
         check("gas_travel_over_spacing", self.gas_travel_over_spacing, 0.0, 1e4)?;
-        check("time_step_over_collision_time", self.time_step_over_collision_time, 1e-4, 0.2)?;
+        check("time_step_over_collision_time", self.time_step_over_collision_time, 1e-4, 0.5)?;
         check("field_acceleration_m_per_s2", self.field_acceleration_m_per_s2, 1e-3, 1e9)?;
         check("collapse_damping_ratio", self.collapse_damping_ratio, 0.0, 1.0)?;
         check("collapse_background_damping_per_s", self.collapse_background_damping_per_s, 0.0, 1e7)?;
