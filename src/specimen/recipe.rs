@@ -526,6 +526,13 @@ pub fn command(
         recipe.diameter_m = d;
     }
     let r = build_and_write(out, &recipe, seed, progress)?;
+    if !r.gas_and_collapse.collapse_came_to_rest {
+        eprintln!(
+            "warning: the collapse stopped at collapse_max_steps = {} with E_kin at {:.2e} of N·m̄·g·D1 (rest \
+             criterion {:.0e}): raise collapse_max_steps or the damping",
+            recipe.collapse_max_steps, r.gas_and_collapse.final_kinetic_energy_ratio, recipe.rest_kinetic_energy_ratio
+        );
+    }
     let q = &r.quality;
     println!(
         "{}: {} particles, {} beams (of {} Delaunay edges, {} pruned before the trim), mean coordination {:.2} \
