@@ -185,6 +185,11 @@ fn recipe_errors_and_lattice_sizing() {
     assert_eq!(Recipe::default().sites_per_side(), 30);
     assert!((r.shape_bounding_radius_m() - 9.798e-3).abs() < 1e-6);
     assert!(r.sites_per_side() > 30);
+    // `inf` switches the pruning off; a factor below contact is refused.
+    let r: Recipe = toml::from_str("max_beam_length_over_contact = inf").unwrap();
+    r.validate().unwrap();
+    let bad = Recipe { max_beam_length_over_contact: Some(0.9), ..Recipe::default() };
+    assert!(bad.validate().unwrap_err().to_string().contains("max_beam_length_over_contact: 0.9"));
     let e = build(&Recipe { d2_over_d1: 1.5, ..small_recipe() }, 1, false).err().unwrap().to_string();
     assert!(e.contains("d2_over_d1"), "{e}");
 }

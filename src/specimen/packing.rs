@@ -1,22 +1,24 @@
 //! The dynamic steps of model.md §7: a periodic gas (step 2), the collapse in a central field
 //! (step 3) and the beam-stiffness ramp (step 5).
 //!
-//! Steps 2 and 3 run in a compact loop of their own over structure-of-arrays: the engine has no
-//! periodic box and no position-dependent field. The loop reuses the engine's Hertz kernel
-//! ([`contact::pair_load`]) for every sphere–sphere force, so the packing contacts obey the same
-//! law as the impact contacts (with their own, softer modulus: docs/decisions.md, "Specimen
-//! packing"). Contacts are frictionless, so no torque arises and rotations are not integrated.
+//! Step 2 (the gas) runs in a compact loop of its own over structure-of-arrays, because the
+//! engine has no periodic box. The loop reuses the engine's Hertz kernel ([`contact::pair_load`])
+//! for every sphere–sphere force, so the packing contacts obey the same law as the impact contacts
+//! (with their own, softer modulus: docs/decisions.md, "Specimen packing"). Contacts are
+//! frictionless, so no torque arises and rotations are not integrated.
 //!
-//! Neighbours come from a dense periodic cell grid of edge h ≥ 2·r_max, rebuilt every step by a
-//! sequential counting sort in particle order; the engine's sort-based list is not periodic. Each
-//! particle sums its own contacts in a fixed order (cells in a fixed order, particles in index
-//! order within a cell), so the forces, and hence the packing, are the same for any thread count;
-//! each pair is evaluated once from each side, which costs twice the kernel calls but needs no
-//! scatter. Integration is semi-implicit Euler (v += a·Δt, then x += v·Δt), symplectic and
-//! first-order: only the final rest state matters here, not the trajectory.
+//! Its neighbours come from a dense periodic cell grid of edge h ≥ 2·r_max, rebuilt every step by
+//! a sequential counting sort in particle order; the engine's sort-based list is not periodic.
+//! Each particle sums its own contacts in a fixed order (cells in a fixed order, particles in
+//! index order within a cell), so the forces, and hence the packing, are the same for any thread
+//! count; each pair is evaluated once from each side, which costs twice the kernel calls but needs
+//! no scatter. The gas is dilute (1/8 solid), so this is cheap. Integration is semi-implicit Euler
+//! (v += a·Δt, then x += v·Δt), symplectic and first-order: only the final rest state matters.
 //!
-//! Step 5 runs on the engine's [`Simulation`] (beams, contacts between bonded spheres too, a
-//! background drag), with the central field as constant external loads recomputed at each stage.
+//! Steps 3 and 5 run on the engine's [`Simulation`] (Verlet, its neighbour list, contacts between
+//! bonded spheres too, a background drag), with the central field −m·g·x̂ as constant external
+//! loads refreshed every [`FIELD_REFRESH_STEPS`] steps (collapse) or at each stage (ramp). The
+//! engine is deterministic for any thread count, so the whole packing is.
 
 use indicatif::ProgressBar;
 use rand::{Rng, SeedableRng};
@@ -339,8 +341,8 @@ pub fn gas_and_collapse(
     ))
 }
 
-/// Steps between refreshes of the field direction in the engine stages.
-const FIELD_REFRESH_STEPS: u64 = 20;
+/// Steps between refreshes of the field direction in the collapse.
+pub const FIELD_REFRESH_STEPS: u64 = 20;
 
 /// The central field −m·g·x̂ on every particle off the origin, as constant external loads.
 fn field_loads(particles: &Particles, g: f64) -> Loads {

@@ -94,7 +94,10 @@ pub struct Recipe {
     pub ramp_beam_modulus_pa: f64,
     pub ramp_stages: u32,
     pub ramp_steps_per_stage: u64,
-    /// Delaunay edges longer than this × (r_i + r_j) get no beam; absent: beams on all edges.
+    /// Delaunay edges longer than this × (r_i + r_j) at bonding get no beam (default 1.37, chosen
+    /// to meet the paper's mean coordination 12.35: docs/decisions.md, "Edge pruning"). In TOML,
+    /// `inf` keeps every edge (the literal "beams on all edges" of model.md §7 step 4); in the API,
+    /// `None` does too.
     pub max_beam_length_over_contact: Option<f64>,
     /// Which part of a particle must lie inside the shape to be kept.
     pub containment: Containment,
@@ -189,7 +192,11 @@ impl Recipe {
         check_count("ramp_stages", self.ramp_stages as u64, 1, 10_000)?;
         check_count("ramp_steps_per_stage", self.ramp_steps_per_stage, 1, 10_000_000)?;
         if let Some(f) = self.max_beam_length_over_contact {
-            check("max_beam_length_over_contact", f, 1.0, 10.0)?;
+            if f != f64::INFINITY {
+                check("max_beam_length_over_contact", f, 1.0, 10.0).map_err(|_| {
+                    SpecimenError::invalid("max_beam_length_over_contact", f.to_string(), "[1, 10] or inf")
+                })?;
+            }
         }
         Ok(())
     }
