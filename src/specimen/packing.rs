@@ -302,6 +302,8 @@ pub fn gas_and_collapse(
             break;
         }
     }
+    // The bar's length was the step limit; at rest it ends where the collapse did.
+    bars[1].set_length(sim.step);
     bars[1].finish();
     let pp = &sim.particles;
     let mut max_overlap: f64 = 0.0;
