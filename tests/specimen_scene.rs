@@ -42,6 +42,35 @@ fn a_scene_runs_a_specimen_file_with_its_beams() {
     let lowest = (0..125).map(|i| b.particles.pos[i].z - b.particles.radius[i]).fold(f64::INFINITY, f64::min);
     assert!((lowest - 1e-6).abs() < 1e-15, "lowest surface at {lowest:e} m");
     assert!(b.particles.vel.iter().all(|v| v.z == -20.0));
+    // A random rotation (model.md §7 step 9) is rigid: every beam keeps its rest length to
+    // round-off (1e-12 relative, a few ulps of the rotated coordinates), and two seeds give two
+    // different impact points, i.e. different centre offsets of the lowest particle.
+    let lowest_particle = |b: &sonofrag::scene::BuiltScene| {
+        (0..b.particles.len()).min_by(|&i, &j| b.particles.pos[i].z.total_cmp(&b.particles.pos[j].z)).unwrap()
+    };
+    let mut rotated = Vec::new();
+    for seed in [2, 3] {
+        std::fs::write(
+            &scene_path,
+            format!(
+                "seed = {seed}\n[particles]\nspecimen = \"cube\"\nrandom_rotation = true\nimpact_velocity_m_per_s = 20.0\n\
+                 [target]\nkind = \"static\"\n"
+            ),
+        )
+        .unwrap();
+        let r = sonofrag::scene::build(&sonofrag::scene::Scene::load(&scene_path).unwrap()).unwrap();
+        for k in 0..r.beams.len() {
+            assert!((r.beams.rest_length[k] - b.beams.rest_length[k]).abs() <= 1e-12 * b.beams.rest_length[k]);
+        }
+        let lowest = (0..125).map(|i| r.particles.pos[i].z - r.particles.radius[i]).fold(f64::INFINITY, f64::min);
+        assert!((lowest - 1e-6).abs() < 1e-15, "rotated: lowest surface at {lowest:e} m");
+        rotated.push(lowest_particle(&r));
+    }
+    assert!(rotated[0] != rotated[1] || rotated[0] != lowest_particle(&b), "rotations left the impact point alone");
+    // Rotation is only for a specimen source.
+    std::fs::write(&scene_path, "[particles]\nrandom_rotation = true\n[particles.lattice_ball]\n").unwrap();
+    let e = sonofrag::scene::build(&sonofrag::scene::Scene::load(&scene_path).unwrap()).err().unwrap();
+    assert!(e.names("particles.random_rotation"), "{e}");
     // A missing specimen folder is an error naming the field.
     std::fs::write(&scene_path, "[particles]\nspecimen = \"missing\"\n").unwrap();
     let e = sonofrag::scene::build(&sonofrag::scene::Scene::load(&scene_path).unwrap()).err().unwrap();

@@ -68,6 +68,10 @@ fn lattice_ball(diameter_m: f64, spacing_m: f64) -> (Vec<Vec3>, Vec<[usize; 2]>)
     (sites, pairs)
 }
 
+/// Mixed into the scene seed for the specimen's random rotation (an arbitrary odd constant, the
+/// 64-bit golden ratio).
+const ROTATION_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
+
 /// Assembles and checks a scene: range checks, then the state, then the critical time step.
 pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     validate(scene)?;
@@ -88,7 +92,12 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
                 format!("a readable specimen ({e})"),
             ))
         })?;
-        let s = file.specimen;
+        let mut s = file.specimen;
+        if scene.particles.random_rotation {
+            // Its own stream, so that the rotation and the thresholds (drawn from `seed` below)
+            // are independent draws of one realization.
+            s = crate::specimen::transform::rotate_random(&s, scene.seed ^ ROTATION_STREAM).0;
+        }
         let spheres = s.radius_m.iter().zip(&s.pos_m).map(|(&r, &x)| (r, Vec3::from(x))).collect();
         let pairs = s.beams.iter().map(|&[i, j]| [i as usize, j as usize]).collect();
         bulk = Some((spheres, pairs, s.strain_threshold.zip(s.bending_threshold_rad)));

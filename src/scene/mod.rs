@@ -67,6 +67,11 @@ pub struct ParticleSource {
     /// A specimen folder written by the specimen builder (particles.arrow, beams.arrow), relative
     /// to the scene file; its beams come with it, and its thresholds when it stores them.
     pub specimen: Option<std::path::PathBuf>,
+    /// For a specimen source: rotate it rigidly about its centre by a uniformly random rotation
+    /// drawn from the scene seed before placing it, so that realizations differ in the impact
+    /// point (model.md §7 step 9). `false` places the specimen as stored.
+    #[serde(default)]
+    pub random_rotation: bool,
     /// An explicit list of spheres.
     #[serde(default)]
     pub sphere: Vec<Sphere>,

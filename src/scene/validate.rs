@@ -100,6 +100,13 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
             "exactly one of [particles.lattice_ball], particles.specimen or [[particles.sphere]]",
         ));
     }
+    if ps.random_rotation && ps.specimen.is_none() {
+        c.0.push(SceneError::new(
+            "particles.random_rotation",
+            "true",
+            "false unless particles.specimen is set (only a specimen is rotated)",
+        ));
+    }
     if ps.lattice_ball.is_some() || ps.specimen.is_some() {
         c.non_negative("particles.impact_velocity_m_per_s", ps.impact_velocity_m_per_s);
         c.non_negative("particles.gap_m", ps.gap_m);
