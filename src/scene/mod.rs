@@ -339,18 +339,99 @@ impl Default for End {
     }
 }
 
+/// What a run records, and how often (`[output]`). Each cadence is given in steps
+/// (`*_interval_steps`) or in simulated seconds (`*_interval_s`, rounded to a whole number of
+/// steps, at least 1), not both; an interval of 0 steps turns that message off.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct Output {
-    /// Steps between energy snapshots.
-    pub energy_interval_steps: u64,
-    /// Whether to write the final particle state table.
+    /// Steps between energy samples (each costs a pass over particles and beams).
+    pub energy_interval_steps: Option<u64>,
+    /// Simulated time between energy samples \[s].
+    pub energy_interval_s: Option<f64>,
+    /// Steps between particle-state frames.
+    pub frame_interval_steps: Option<u64>,
+    /// Simulated time between particle-state frames \[s].
+    pub frame_interval_s: Option<f64>,
+    /// Steps between target-plate samples.
+    pub target_interval_steps: Option<u64>,
+    /// Simulated time between target-plate samples \[s].
+    pub target_interval_s: Option<f64>,
+    /// The recorders to run: any of `mcap`, `parquet`, `rerun` (default: all three). The
+    /// `impact` flags `--no-mcap`, `--no-parquet`, `--no-rerun` turn one off.
+    pub recorders: Vec<Recorder>,
+    /// Whether to write the final particle state table (final_particles.csv).
     pub final_state: bool,
 }
 
+/// A recorder stage of the pipeline (`output.recorders`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Recorder {
+    /// The canonical, replayable recording: `run.mcap`.
+    Mcap,
+    /// Tidy tables: `tables/*.parquet`.
+    Parquet,
+    /// The Rerun viewer's recording: `run.rrd`.
+    Rerun,
+}
+
+/// Default cadences: energies every 100 steps, the plate every 10, a frame every 2 µs.
+pub const DEFAULT_ENERGY_INTERVAL_STEPS: u64 = 100;
+pub const DEFAULT_TARGET_INTERVAL_STEPS: u64 = 10;
+pub const DEFAULT_FRAME_INTERVAL_S: f64 = 2e-6;
+
 impl Default for Output {
     fn default() -> Self {
-        Self { energy_interval_steps: 100, final_state: true }
+        Self {
+            energy_interval_steps: None,
+            energy_interval_s: None,
+            frame_interval_steps: None,
+            frame_interval_s: None,
+            target_interval_steps: None,
+            target_interval_s: None,
+            recorders: vec![Recorder::Mcap, Recorder::Parquet, Recorder::Rerun],
+            final_state: true,
+        }
+    }
+}
+
+/// The publishing cadences of a run, in steps (0 = off).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Cadence {
+    pub energy_interval_steps: u64,
+    pub frame_interval_steps: u64,
+    pub target_interval_steps: u64,
+}
+
+impl Output {
+    /// The cadences in steps for a time step `time_step_s` (validated scenes only: a time
+    /// interval is rounded to the nearest whole number of steps, at least 1).
+    pub fn cadence(&self, time_step_s: f64) -> Cadence {
+        let steps = |n: Option<u64>, s: Option<f64>, default: u64| match (n, s) {
+            (Some(n), _) => n,
+            (None, Some(s)) => ((s / time_step_s).round() as u64).max(1),
+            (None, None) => default,
+        };
+        let default_frame = ((DEFAULT_FRAME_INTERVAL_S / time_step_s).round() as u64).max(1);
+        Cadence {
+            energy_interval_steps: steps(
+                self.energy_interval_steps,
+                self.energy_interval_s,
+                DEFAULT_ENERGY_INTERVAL_STEPS,
+            ),
+            frame_interval_steps: steps(self.frame_interval_steps, self.frame_interval_s, default_frame),
+            target_interval_steps: steps(
+                self.target_interval_steps,
+                self.target_interval_s,
+                DEFAULT_TARGET_INTERVAL_STEPS,
+            ),
+        }
+    }
+
+    /// Whether `recorders` lists `r`.
+    pub fn records(&self, r: Recorder) -> bool {
+        self.recorders.contains(&r)
     }
 }
 

@@ -212,8 +212,30 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         c.positive("end.quiet_time_s", e.quiet_time_s);
         c.positive("end.max_time_s", e.max_time_s);
     }
-    if scene.output.energy_interval_steps == 0 {
-        c.0.push(SceneError::new("output.energy_interval_steps", "0", "an integer ≥ 1"));
+    let o = &scene.output;
+    for (name, steps, secs) in [
+        ("energy", o.energy_interval_steps, o.energy_interval_s),
+        ("frame", o.frame_interval_steps, o.frame_interval_s),
+        ("target", o.target_interval_steps, o.target_interval_s),
+    ] {
+        if let (Some(n), Some(s)) = (steps, secs) {
+            c.0.push(SceneError::new(
+                format!("output.{name}_interval_s"),
+                format!("{s} (with output.{name}_interval_steps = {n})"),
+                format!("only one of output.{name}_interval_steps and output.{name}_interval_s"),
+            ));
+        }
+        if let Some(s) = secs {
+            c.positive(&format!("output.{name}_interval_s"), s);
+        }
+    }
+    let mut seen = Vec::new();
+    for r in &o.recorders {
+        if seen.contains(r) {
+            c.0.push(SceneError::new("output.recorders", format!("{:?}", o.recorders), "each recorder at most once"));
+            break;
+        }
+        seen.push(*r);
     }
     if c.0.is_empty() { Ok(()) } else { Err(SceneErrors(c.0)) }
 }
