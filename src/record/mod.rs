@@ -3,7 +3,7 @@
 //! - [`mcap`]: the canonical recording, one channel per message type.
 //! - [`replay`]: reads a recording back into the same [`crate::bus::Message`]s and feeds stages.
 //! - [`parquet`]: tidy tables for users (duckdb, polars, pyarrow).
-//! - a Rerun recorder will be one more [`crate::bus::Stage`] here (`docs/decisions-pipeline.md`).
+//! - [`rerun`] (cargo feature `rerun`, on by default): the `.rrd` for the Rerun viewer.
 //!
 //! Every recorder writes under `<final name>.tmp` and renames on finish.
 
@@ -11,6 +11,22 @@ pub mod mcap;
 pub mod parquet;
 pub mod proto;
 pub mod replay;
+#[cfg(feature = "rerun")]
+pub mod rerun;
+
+/// Where the Rerun stage streams besides its `.rrd` file (`impact`/`replay` `--spawn`,
+/// `--connect URL`). Defined here, not in [`rerun`], so that builds without the feature still
+/// parse the flags and report that the viewer is not built in.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub enum Viewer {
+    /// Only the file.
+    #[default]
+    None,
+    /// Start a viewer (`rerun` on PATH, from `pip install rerun-sdk==0.36.3`) and stream to it.
+    Spawn,
+    /// Stream to a running viewer at this gRPC proxy URL (`rerun+http://127.0.0.1:9876/proxy`).
+    Connect(String),
+}
 
 /// An error of a recorder or of the replay source.
 #[derive(Debug)]

@@ -1,0 +1,274 @@
+//! The Rerun stage: a `.rrd` recording (and, when asked, a live viewer) of the run, everything on
+//! the `sim_time` timeline (simulated seconds) plus a `step` sequence timeline.
+//!
+//! | entity | archetype | from |
+//! |---|---|---|
+//! | `world/particles` | `Points3D`, radius = particle radius, coloured by fragment (model.md §8 "Fragments": components of the intact-beam graph, tracked by [`FragmentTracker`]); by speed when the scene has no beams | `Frame` |
+//! | `world/broken_beams` | `LineStrips3D`, one segment per broken beam between its ends' current positions, coloured by failure time (blue = early, red = late, over 0 … the frame's time): the seed's Fig. 7 view | `Frame`, `BeamFailed` |
+//! | `world/plate` | `Boxes3D`, a slab under the plate surface, moved with the plate | `TargetState` |
+//! | `energy/<component>_j` | `Scalars`, every component of the balance (model.md §8) | `EnergySample` |
+//! | `counts/broken_beams`, `counts/fragments` | `Scalars` | `EnergySample`, `Frame` |
+//! | `target/plate_force_n`, `target/plate_height_m` | `Scalars` | `TargetState` |
+//!
+//! The `.rrd` is written to `<path>.tmp` and renamed once the stream is flushed and closed, like
+//! the other recorders. Positions are `f32` in the viewer (display only; the exact `f64`s are in
+//! the MCAP file and the Parquet tables).
+
+use std::path::{Path, PathBuf};
+
+use rerun::{Boxes3D, Color, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars};
+
+use super::{RecordError, Viewer, temporary_path};
+use crate::analysis::fragments::FragmentTracker;
+use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
+
+/// The Rerun recorder stage.
+pub struct RerunRecorder {
+    path: PathBuf,
+    tmp: PathBuf,
+    rec: Option<RecordingStream>,
+    topology: Option<std::sync::Arc<Topology>>,
+    tracker: Option<FragmentTracker>,
+    /// Broken beams so far: ends and failure time \[s].
+    broken: Vec<([u32; 2], f64)>,
+    /// Plate slab: centre x, y and half sizes \[m], from the first frame.
+    plate_box: Option<([f32; 2], [f32; 3])>,
+    last_plate_height_m: Option<f64>,
+    /// Scratch reused between frames.
+    points: Vec<[f32; 3]>,
+    colors: Vec<Color>,
+}
+
+impl RerunRecorder {
+    /// Opens `<path>.tmp` (and the viewer connection, if any).
+    pub fn create(path: impl Into<PathBuf>, viewer: &Viewer) -> Result<Self, RecordError> {
+        let path = path.into();
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        let tmp = temporary_path(&path);
+        let err = |e: &dyn std::fmt::Display| RecordError::Format(format!("rerun: {e}"));
+        let file = rerun::sink::FileSink::new(&tmp).map_err(|e| err(&e))?;
+        let builder = RecordingStreamBuilder::new("sonofrag");
+        let rec = match viewer {
+            Viewer::None => builder.set_sinks((file,)),
+            Viewer::Spawn => {
+                let opts = rerun::SpawnOptions::default();
+                rerun::spawn(&opts).map_err(|e| err(&e))?;
+                let url = format!("rerun+http://{}/proxy", opts.connect_addr());
+                builder.set_sinks((file, grpc_sink(&url)?))
+            }
+            Viewer::Connect(url) => builder.set_sinks((file, grpc_sink(url)?)),
+        }
+        .map_err(|e| err(&e))?;
+        Ok(Self {
+            path,
+            tmp,
+            rec: Some(rec),
+            topology: None,
+            tracker: None,
+            broken: Vec::new(),
+            plate_box: None,
+            last_plate_height_m: None,
+            points: Vec::new(),
+            colors: Vec::new(),
+        })
+    }
+
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    fn write(&mut self, msg: &Message) -> Result<(), RecordError> {
+        let rec = self.rec.as_ref().ok_or_else(|| RecordError::Format("rerun recorder already finished".into()))?;
+        let err = |e: rerun::RecordingStreamError| RecordError::Format(format!("rerun: {e}"));
+        match msg {
+            Message::RunStart(r) => {
+                rec.log_static("run", &rerun::TextDocument::new(format!("{} ({})", r.scene_name, r.program_version)))
+                    .map_err(err)?;
+            }
+            Message::Topology(t) => {
+                let tracker = FragmentTracker::new(t.particle_count(), &t.beam_ends, &t.intact, &t.mass_kg)
+                    .map_err(|e| RecordError::Format(format!("rerun: fragments: {e}")))?;
+                self.tracker = Some(tracker);
+                self.topology = Some(t.clone());
+            }
+            Message::BeamFailed(b) => {
+                self.broken.push((b.ends, b.time_s));
+                if let Some(tr) = self.tracker.as_mut() {
+                    tr.break_beam(b.beam as usize, b.time_s)
+                        .map_err(|e| RecordError::Format(format!("rerun: fragments: {e}")))?;
+                }
+            }
+            Message::Frame(f) => {
+                set_time(rec, f.step, f.time_s);
+                let topo = self.topology.as_ref().ok_or_else(|| RecordError::Format("frame before topology".into()))?;
+                self.points.clear();
+                self.points.extend(f.position_m.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]));
+                self.colors.clear();
+                match (&self.tracker, topo.beam_count()) {
+                    (Some(tr), n) if n > 0 => self.colors.extend(tr.labels().iter().map(|&l| fragment_color(l))),
+                    _ => {
+                        let vmax = f.velocity_m_per_s.iter().map(norm).fold(f64::MIN_POSITIVE, f64::max);
+                        self.colors.extend(f.velocity_m_per_s.iter().map(|v| ramp(norm(v) / vmax)));
+                    }
+                }
+                let radii = topo.radius_m.iter().map(|&r| r as f32);
+                rec.log(
+                    "world/particles",
+                    &Points3D::new(self.points.iter().copied())
+                        .with_radii(radii)
+                        .with_colors(self.colors.iter().copied()),
+                )
+                .map_err(err)?;
+                let t_max = f.time_s.max(f64::MIN_POSITIVE);
+                let strips = self.broken.iter().map(|(e, _)| [self.points[e[0] as usize], self.points[e[1] as usize]]);
+                let colors = self.broken.iter().map(|(_, t)| ramp(t / t_max));
+                let radius = topo.radius_m.iter().copied().fold(f64::INFINITY, f64::min) as f32 * 0.3;
+                rec.log("world/broken_beams", &LineStrips3D::new(strips).with_colors(colors).with_radii([radius]))
+                    .map_err(err)?;
+                self.log_counts(rec)?;
+                if self.plate_box.is_none() {
+                    self.plate_box = Some(plate_box(&f.position_m, &topo.radius_m));
+                }
+            }
+            Message::EnergySample(s) => {
+                set_time(rec, s.step, s.energies.time_s);
+                let e = &s.energies;
+                for (name, v) in [
+                    ("kinetic_translational_j", e.kinetic_translational_j),
+                    ("kinetic_rotational_j", e.kinetic_rotational_j),
+                    ("beam_elastic_j", e.beam_elastic_j),
+                    ("contact_elastic_j", e.contact_elastic_j),
+                    ("plate_contact_elastic_j", e.plate_contact_elastic_j),
+                    ("plate_work_j", e.plate_work_j),
+                    ("external_work_j", e.external_work_j),
+                    ("contact_damping_dissipated_j", e.contact_damping_dissipated_j),
+                    ("plate_damping_dissipated_j", e.plate_damping_dissipated_j),
+                    ("friction_dissipated_j", e.friction_dissipated_j),
+                    ("background_damping_dissipated_j", e.background_damping_dissipated_j),
+                    ("breakage_dissipated_j", e.breakage_dissipated_j),
+                    ("balance_j", e.balance_j()),
+                ] {
+                    rec.log(format!("energy/{name}"), &Scalars::single(v)).map_err(err)?;
+                }
+                self.log_counts(rec)?;
+            }
+            Message::TargetState(t) => {
+                set_time(rec, t.step, t.time_s);
+                rec.log("target/plate_force_n", &Scalars::single(t.plate_force_n)).map_err(err)?;
+                rec.log("target/plate_height_m", &Scalars::single(t.plate_height_m)).map_err(err)?;
+                // The slab moves only when the plate does (a static plate is logged once).
+                if let Some((c, h)) = self.plate_box {
+                    let moved =
+                        self.last_plate_height_m.is_none_or(|z| (z - t.plate_height_m).abs() > 1e-3 * h[2] as f64);
+                    if moved {
+                        let centre = [c[0], c[1], t.plate_height_m as f32 - h[2]];
+                        rec.log(
+                            "world/plate",
+                            &Boxes3D::from_centers_and_half_sizes([centre], [h])
+                                .with_colors([Color::from_unmultiplied_rgba(150, 150, 160, 160)]),
+                        )
+                        .map_err(err)?;
+                        self.last_plate_height_m = Some(t.plate_height_m);
+                    }
+                }
+            }
+            Message::RunEnd(r) => {
+                rec.log_static("run_end", &rerun::TextDocument::new(format!("{} at step {}", r.reason, r.step)))
+                    .map_err(err)?;
+            }
+        }
+        Ok(())
+    }
+
+    fn log_counts(&self, rec: &RecordingStream) -> Result<(), RecordError> {
+        let err = |e: rerun::RecordingStreamError| RecordError::Format(format!("rerun: {e}"));
+        rec.log("counts/broken_beams", &Scalars::single(self.broken.len() as f64)).map_err(err)?;
+        if let Some(tr) = &self.tracker {
+            rec.log("counts/fragments", &Scalars::single(tr.n_fragments() as f64)).map_err(err)?;
+        }
+        Ok(())
+    }
+
+    fn close(&mut self) -> Result<(), RecordError> {
+        let Some(rec) = self.rec.take() else { return Ok(()) };
+        rec.flush_blocking().map_err(|e| RecordError::Format(format!("rerun: flush: {e}")))?;
+        // Dropping the last handle closes the sinks; the file sink finishes writing then.
+        drop(rec);
+        std::fs::rename(&self.tmp, &self.path)?;
+        Ok(())
+    }
+}
+
+fn grpc_sink(url: &str) -> Result<rerun::sink::GrpcSink, RecordError> {
+    match url.parse::<rerun::external::re_uri::RedapUri>() {
+        Ok(rerun::external::re_uri::RedapUri::Proxy(uri)) => Ok(rerun::sink::GrpcSink::new(uri)),
+        _ => Err(RecordError::Format(format!(
+            "--connect {url}: expected a Rerun proxy URL such as rerun+http://127.0.0.1:9876/proxy"
+        ))),
+    }
+}
+
+fn set_time(rec: &RecordingStream, step: u64, time_s: f64) {
+    rec.set_duration_secs("sim_time", time_s);
+    rec.set_time_sequence("step", step as i64);
+}
+
+fn norm(v: &[f64; 3]) -> f64 {
+    (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt()
+}
+
+/// A blue → green → red ramp over `x` in \[0, 1] (clamped).
+fn ramp(x: f64) -> Color {
+    let x = if x.is_finite() { x.clamp(0.0, 1.0) } else { 0.0 };
+    let (r, g, b) = if x < 0.5 { (0.0, 2.0 * x, 1.0 - 2.0 * x) } else { (2.0 * x - 1.0, 2.0 - 2.0 * x, 0.0) };
+    Color::from_rgb((r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8)
+}
+
+/// A distinct, deterministic colour per fragment id: hues spaced by the golden angle.
+fn fragment_color(label: u32) -> Color {
+    let h = (label as f64 * 0.618_033_988_749_895).fract() * 6.0;
+    let k = h.floor() as u32;
+    let f = h - k as f64;
+    let (hi, lo, up, down) = (0.95, 0.35, 0.35 + 0.6 * f, 0.95 - 0.6 * f);
+    let (r, g, b) = match k % 6 {
+        0 => (hi, up, lo),
+        1 => (down, hi, lo),
+        2 => (lo, hi, up),
+        3 => (lo, down, hi),
+        4 => (up, lo, hi),
+        _ => (hi, lo, down),
+    };
+    Color::from_rgb((r * 255.0) as u8, (g * 255.0) as u8, (b * 255.0) as u8)
+}
+
+/// The plate slab under the sample: centred below it, three sample radii wide, a fifth of the
+/// sample's size thick.
+fn plate_box(pos: &[[f64; 3]], radius: &[f64]) -> ([f32; 2], [f32; 3]) {
+    let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
+    for (p, r) in pos.iter().zip(radius) {
+        for k in 0..3 {
+            lo[k] = lo[k].min(p[k] - r);
+            hi[k] = hi[k].max(p[k] + r);
+        }
+    }
+    let size = (0..3).map(|k| hi[k] - lo[k]).fold(0.0, f64::max).max(f64::MIN_POSITIVE);
+    let c = [(0.5 * (lo[0] + hi[0])) as f32, (0.5 * (lo[1] + hi[1])) as f32];
+    (c, [(1.5 * size) as f32, (1.5 * size) as f32, (0.1 * size) as f32])
+}
+
+impl Stage for RerunRecorder {
+    fn name(&self) -> String {
+        "rerun".into()
+    }
+
+    fn on_message(&mut self, msg: &Message) -> Result<(), StageError> {
+        Ok(self.write(msg)?)
+    }
+
+    fn finish(mut self: Box<Self>) -> Result<StageOutput, StageError> {
+        self.close()?;
+        Ok(StageOutput { files: vec![self.path.clone()], value: None })
+    }
+}
