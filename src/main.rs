@@ -2,6 +2,8 @@
 
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 
 use clap::{Parser, Subcommand};
 
@@ -19,9 +21,47 @@ struct Cli {
     command: Command,
 }
 
+/// Which recorders to leave out, and where to stream the Rerun view.
+#[derive(clap::Args, Clone, Debug)]
+struct RecorderFlags {
+    /// Do not write run.mcap (impact only: replay never rewrites its input).
+    #[arg(long)]
+    no_mcap: bool,
+    /// Do not write tables/*.parquet.
+    #[arg(long)]
+    no_parquet: bool,
+    /// Do not write run.rrd.
+    #[arg(long)]
+    no_rerun: bool,
+    /// Also stream the Rerun view to a viewer started now (`rerun` on PATH).
+    #[arg(long, conflicts_with = "connect")]
+    spawn: bool,
+    /// Also stream the Rerun view to a running viewer (default rerun+http://127.0.0.1:9876/proxy).
+    #[arg(long, num_args = 0..=1, default_missing_value = "rerun+http://127.0.0.1:9876/proxy")]
+    connect: Option<String>,
+}
+
+impl RecorderFlags {
+    fn apply(&self, mut s: sonofrag::run::OutputSelection) -> sonofrag::run::OutputSelection {
+        s.mcap &= !self.no_mcap;
+        s.parquet &= !self.no_parquet;
+        s.rerun &= !self.no_rerun;
+        s.viewer = match (&self.connect, self.spawn) {
+            (Some(url), _) => sonofrag::record::Viewer::Connect(url.clone()),
+            (None, true) => sonofrag::record::Viewer::Spawn,
+            (None, false) => sonofrag::record::Viewer::None,
+        };
+        if s.viewer != sonofrag::record::Viewer::None {
+            s.rerun = true;
+        }
+        s
+    }
+}
+
 #[derive(Subcommand)]
 enum Command {
-    /// Run one impact scene and write summary.json, energies.csv and final_particles.csv.
+    /// Run one impact scene: run.mcap, tables/*.parquet, run.rrd (as `[output]` and the flags
+    /// choose), summary.json and final_particles.csv in the output folder.
     Impact {
         /// The scene file (TOML).
         #[arg(long)]
@@ -32,6 +72,23 @@ enum Command {
         /// No progress bar.
         #[arg(long)]
         quiet: bool,
+        #[command(flatten)]
+        recorders: RecorderFlags,
+    },
+    /// Feed a recording (run.mcap) through the same stages as the live run: writes the Parquet
+    /// tables and run.rrd afresh in the output folder.
+    Replay {
+        /// The recording: a run.mcap, or with --partial the run.mcap.tmp of a killed run.
+        recording: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// The recording is unfinished (a killed run's .tmp): rewrite its readable prefix into
+        /// OUT/run.mcap first, then replay that.
+        #[arg(long)]
+        partial: bool,
+        #[command(flatten)]
+        recorders: RecorderFlags,
     },
     /// Check a scene and print every problem, without running it.
     Check { scene: PathBuf },
@@ -46,20 +103,28 @@ fn main() -> ExitCode {
         }
     }
     match cli.command {
-        Command::Impact { scene, out, quiet } => {
-            let scene = match sonofrag::scene::Scene::load(&scene) {
+        Command::Impact { scene: scene_path, out, quiet, recorders } => {
+            let scene = match sonofrag::scene::Scene::load(&scene_path) {
                 Ok(s) => s,
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::FAILURE;
                 }
             };
-            let options = sonofrag::run::RunOptions { out_dir: Some(out.clone()), progress: !quiet };
+            let interrupt = Arc::new(AtomicBool::new(false));
+            install_interrupt_handler(interrupt.clone());
+            let options = sonofrag::run::RunOptions {
+                out_dir: Some(out.clone()),
+                progress: !quiet,
+                outputs: Some(recorders.apply(sonofrag::run::OutputSelection::from_scene(&scene.output))),
+                scene_toml: std::fs::read_to_string(&scene_path).ok(),
+                interrupt: Some(interrupt),
+            };
             match sonofrag::run::run(&scene, &options) {
                 Ok(s) => {
                     println!(
                         "{}: {} particles, {} beams, {} steps ({:.2} µs simulated) in {:.1} s; {} beams broke; \
-                         peak plate force {:.3e} N; energy balance error {:.2e}",
+                         peak plate force {:.3e} N; energy balance error {:.2e}; waited {:.2} s on stages; {}",
                         s.scene,
                         s.particles,
                         s.beams,
@@ -68,10 +133,44 @@ fn main() -> ExitCode {
                         s.wall_time_s,
                         s.broken_beams,
                         s.plate.peak_force_n,
-                        s.energy_balance_relative_error
+                        s.energy_balance_relative_error,
+                        s.backpressure_wait_s,
+                        s.end_reason.name()
                     );
-                    println!("outputs in {}: summary.json, energies.csv, final_particles.csv", out.display());
-                    ExitCode::SUCCESS
+                    print!("outputs:\n{}", sonofrag::run::open_hints(&s.files));
+                    for f in &s.stage_faults {
+                        eprintln!("error: stage {f}");
+                    }
+                    if !s.stage_faults.is_empty() {
+                        ExitCode::FAILURE
+                    } else if s.end_reason == sonofrag::run::EndReason::Interrupted {
+                        eprintln!("interrupted: the recordings hold the run up to step {}", s.steps);
+                        ExitCode::from(130)
+                    } else {
+                        ExitCode::SUCCESS
+                    }
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Replay { recording, out, partial, recorders } => {
+            let selection = recorders.apply(sonofrag::run::OutputSelection::default());
+            match sonofrag::run::replay(&recording, &out, &selection, partial) {
+                Ok(r) => {
+                    println!(
+                        "{}: {} messages replayed (run end: {})",
+                        recording.display(),
+                        r.messages,
+                        r.end_reason.as_deref().unwrap_or("none recorded: the run was killed")
+                    );
+                    print!("outputs:\n{}", sonofrag::run::open_hints(&r.files));
+                    for f in &r.stage_faults {
+                        eprintln!("error: stage {f}");
+                    }
+                    if r.stage_faults.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE }
                 }
                 Err(e) => {
                     eprintln!("error: {e}");
@@ -97,5 +196,20 @@ fn main() -> ExitCode {
                 }
             }
         }
+    }
+}
+
+/// SIGINT/SIGTERM: the first one asks the run to stop after the current step (recorders close
+/// their files, `RunEnd` says `interrupted`); a second one exits at once (the MCAP `.tmp` then
+/// holds the run up to its last complete chunk; see README "Recovering a killed run").
+fn install_interrupt_handler(flag: Arc<AtomicBool>) {
+    let result = ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            std::process::exit(130);
+        }
+        eprintln!("\ninterrupt: stopping after this step and closing the recordings (again to quit at once)");
+    });
+    if let Err(e) = result {
+        eprintln!("warning: no Ctrl-C handler ({e}); an interrupt kills the run");
     }
 }

@@ -1,12 +1,35 @@
-//! Runs one scene to its end condition and writes the run's outputs.
+//! Runs one scene to its end condition through the streaming pipeline, and replays a recording
+//! through the same stages.
+//!
+//! The simulation loop publishes through [`SimulationTap`] into a [`Publisher`]; the stages that
+//! listen are built by [`stages`], the one place that turns an [`OutputSelection`] and an output
+//! folder into recorders (and, at merge time, the analysis stages), for `impact` and `replay`
+//! alike. Layout of an output folder:
+//!
+//! ```text
+//! DIR/summary.json          the run's summary (this module), units in every key
+//! DIR/run.mcap              the canonical recording (record::mcap), replayable
+//! DIR/tables/*.parquet      tidy tables (record::parquet), one glob reads a sweep
+//! DIR/run.rrd               the Rerun viewer's recording (record::rerun)
+//! DIR/final_particles.csv   the final particle state (output.final_state)
+//! ```
 
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
+use crate::bus::message::PROGRAM_VERSION;
+use crate::bus::runner::DEFAULT_CAPACITY;
+use crate::bus::{Message, Publisher, RunStart, SimulationTap, Stage};
 use crate::engine::energy::Energies;
 use crate::engine::simulation::{NonFinite, PlateRecord, Simulation};
-use crate::scene::{BuiltScene, Scene};
+use crate::record::mcap::{McapOptions, McapRecorder};
+use crate::record::parquet::ParquetRecorder;
+use crate::record::{RecordError, Viewer};
+use crate::scene::{BuiltScene, Output, Recorder, Scene};
 
 /// Why a run stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -18,6 +41,21 @@ pub enum EndReason {
     Quiet,
     /// `end.max_time_s` reached first.
     MaxTimeReached,
+    /// Stopped by SIGINT/SIGTERM (Ctrl-C): the loop ended after the current step and every
+    /// recorder closed its files.
+    Interrupted,
+}
+
+impl EndReason {
+    /// The snake_case name (`RunEnd.reason`, `summary.json`).
+    pub fn name(self) -> &'static str {
+        match self {
+            EndReason::TimeReached => "time_reached",
+            EndReason::Quiet => "quiet",
+            EndReason::MaxTimeReached => "max_time_reached",
+            EndReason::Interrupted => "interrupted",
+        }
+    }
 }
 
 /// `summary.json`: units in every key.
@@ -44,6 +82,113 @@ pub struct RunSummary {
     pub last_break_s: Option<f64>,
     pub sphere_contacts_end: usize,
     pub neighbor_list_builds: u64,
+    /// Publishing cadences used, in steps (0 = off).
+    pub frame_interval_steps: u64,
+    pub energy_interval_steps: u64,
+    pub target_interval_steps: u64,
+    /// Messages published, by kind.
+    pub messages: BTreeMap<String, u64>,
+    /// Wall time the simulation spent blocked on full stage channels (backpressure) \[s].
+    pub backpressure_wait_s: f64,
+    /// Wall time of the step loop alone, publishing included \[s].
+    pub loop_wall_s: f64,
+    /// Wall time from the end of the loop until every stage had finished its files \[s].
+    pub stage_drain_s: f64,
+    /// Files the stages wrote (final names).
+    pub files: Vec<PathBuf>,
+    /// Stages that failed ("stage: fault"); their files may be incomplete.
+    pub stage_faults: Vec<String>,
+}
+
+/// Which stages listen to a run or a replay, and how.
+#[derive(Clone, Debug)]
+pub struct OutputSelection {
+    /// `run.mcap` (ignored by `replay`, which never rewrites its own input).
+    pub mcap: bool,
+    /// `tables/*.parquet`.
+    pub parquet: bool,
+    /// `run.rrd` (needs the `rerun` cargo feature).
+    pub rerun: bool,
+    /// A live viewer besides `run.rrd`.
+    pub viewer: Viewer,
+    pub mcap_options: McapOptions,
+}
+
+impl Default for OutputSelection {
+    /// Every recorder, no viewer.
+    fn default() -> Self {
+        Self::from_scene(&Output::default())
+    }
+}
+
+impl OutputSelection {
+    /// The recorders a scene's `[output]` asks for.
+    pub fn from_scene(output: &Output) -> Self {
+        Self {
+            mcap: output.records(Recorder::Mcap),
+            parquet: output.records(Recorder::Parquet),
+            rerun: output.records(Recorder::Rerun),
+            viewer: Viewer::None,
+            mcap_options: McapOptions::default(),
+        }
+    }
+
+    /// Nothing: the bare simulation (benchmarks).
+    pub fn none() -> Self {
+        Self { mcap: false, parquet: false, rerun: false, ..Self::default() }
+    }
+}
+
+/// The MCAP recording in an output folder.
+pub fn mcap_path(out_dir: &Path) -> PathBuf {
+    out_dir.join("run.mcap")
+}
+
+/// The folder of the Parquet tables (and, once merged, the analysis tables) in an output folder.
+pub fn tables_dir(out_dir: &Path) -> PathBuf {
+    out_dir.join("tables")
+}
+
+/// The Rerun recording in an output folder.
+pub fn rrd_path(out_dir: &Path) -> PathBuf {
+    out_dir.join("run.rrd")
+}
+
+/// The stages of a run or a replay writing into `out_dir`, in a fixed order (recorders first).
+/// Used by both [`run`] and [`replay`], so that the two feed the same stages.
+pub fn stages(selection: &OutputSelection, out_dir: &Path) -> Result<Vec<Box<dyn Stage>>, RunError> {
+    std::fs::create_dir_all(out_dir)?;
+    let mut stages: Vec<Box<dyn Stage>> = Vec::new();
+    if selection.mcap {
+        stages.push(Box::new(McapRecorder::create(mcap_path(out_dir), selection.mcap_options)?));
+    }
+    if selection.parquet {
+        stages.push(Box::new(ParquetRecorder::create(tables_dir(out_dir))?));
+    }
+    if selection.rerun {
+        stages.push(rerun_stage(&rrd_path(out_dir), &selection.viewer)?);
+    }
+    // ── ANALYSIS STAGES ────────────────────────────────────────────────────────────────────────
+    // The lead adds the `bus::Stage` implementations of src/analysis here at merge time, writing
+    // their tables into `tables_dir(out_dir)` through `record::parquet::Table`, e.g.
+    //     stages.push(Box::new(crate::analysis::FragmentStage::create(&tables_dir(out_dir))?));
+    // tests/replay.rs then compares their tables between a live run and its replay, byte for byte.
+    // ────────────────────────────────────────────────────────────────────────────────────────────
+    Ok(stages)
+}
+
+#[cfg(feature = "rerun")]
+fn rerun_stage(path: &Path, viewer: &Viewer) -> Result<Box<dyn Stage>, RunError> {
+    Ok(Box::new(crate::record::rerun::RerunRecorder::create(path, viewer)?))
+}
+
+#[cfg(not(feature = "rerun"))]
+fn rerun_stage(_path: &Path, _viewer: &Viewer) -> Result<Box<dyn Stage>, RunError> {
+    Err(RunError::Config(
+        "output.recorders: \"rerun\" asks for run.rrd, but this build has no Rerun support (built without the \
+         `rerun` cargo feature); pass --no-rerun or drop it from output.recorders"
+            .into(),
+    ))
 }
 
 /// Options of a run that are not physics.
@@ -53,6 +198,12 @@ pub struct RunOptions {
     pub out_dir: Option<PathBuf>,
     /// Show a progress bar on stderr.
     pub progress: bool,
+    /// The stages; `None` takes the scene's `[output]` choice.
+    pub outputs: Option<OutputSelection>,
+    /// The scene file's text, recorded in `RunStart` (default: the parsed scene written back).
+    pub scene_toml: Option<String>,
+    /// Set to stop the run gracefully after the current step (the CLI's SIGINT/SIGTERM handler).
+    pub interrupt: Option<Arc<AtomicBool>>,
 }
 
 #[derive(Debug)]
@@ -60,6 +211,8 @@ pub enum RunError {
     Scene(crate::scene::SceneErrors),
     NonFinite(NonFinite),
     Io(std::io::Error),
+    Record(RecordError),
+    Config(String),
 }
 
 impl std::fmt::Display for RunError {
@@ -68,7 +221,15 @@ impl std::fmt::Display for RunError {
             RunError::Scene(e) => write!(f, "{e}"),
             RunError::NonFinite(e) => write!(f, "the run stopped: {e}"),
             RunError::Io(e) => write!(f, "could not write the outputs: {e}"),
+            RunError::Record(e) => write!(f, "recorder: {e}"),
+            RunError::Config(e) => write!(f, "{e}"),
         }
+    }
+}
+
+impl From<RecordError> for RunError {
+    fn from(e: RecordError) -> Self {
+        RunError::Record(e)
     }
 }
 
@@ -87,49 +248,63 @@ pub fn balance_error(start: &Energies, end: &Energies) -> f64 {
     (end.balance_j() - start.balance_j()) / scale
 }
 
-/// Runs a scene to its end condition. Energies go to `energies.csv` as the run goes, so a run
-/// stopped by a non-finite value leaves what it had.
+/// Runs a scene to its end condition, publishing to the stages of `options.outputs` (or the
+/// scene's `[output]`). A run stopped by a non-finite value still ends its recording (`RunEnd`
+/// reason `non_finite`) and closes every file before the error is returned.
 pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> {
     let BuiltScene { physics, particles, beams, loads, critical_time_step_s } =
         crate::scene::build(scene).map_err(RunError::Scene)?;
     let wall = Instant::now();
     let mut sim = Simulation::new(physics, particles, beams, loads);
     let dt = physics.time_step_s;
-    let energies_start = sim.energies();
-    let mut energy_log = match &options.out_dir {
-        Some(dir) => {
-            std::fs::create_dir_all(dir)?;
-            let mut w = std::io::BufWriter::new(std::fs::File::create(dir.join("energies.csv"))?);
-            writeln!(w, "{}", ENERGY_HEADER)?;
-            write_energy_row(&mut w, &energies_start)?;
-            Some(w)
-        }
-        None => None,
+    let cadence = scene.output.cadence(dt);
+    let tap = SimulationTap {
+        frame_interval_steps: cadence.frame_interval_steps,
+        energy_interval_steps: cadence.energy_interval_steps,
+        target_interval_steps: cadence.target_interval_steps,
     };
+    let stages = match &options.out_dir {
+        Some(dir) => {
+            let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(&scene.output));
+            stages(&selection, dir)?
+        }
+        None => Vec::new(),
+    };
+    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
+    let energies_start = sim.energies();
+    tap.start(&mut publisher, run_start(scene, options, dt)?, &mut sim);
     let end = &scene.end;
     let max_steps = (end.time_s.unwrap_or(end.max_time_s) / dt).round().max(1.0) as u64;
     let bar = progress_bar(options.progress, max_steps);
+    let loop_start = Instant::now();
     let mut last_break_s: Option<f64> = None;
     let mut broken = 0usize;
     let reason = loop {
+        if options.interrupt.as_ref().is_some_and(|f| f.load(Ordering::Relaxed)) {
+            break EndReason::Interrupted;
+        }
         if let Err(e) = sim.step() {
-            if let Some(w) = energy_log.as_mut() {
-                w.flush()?;
+            bar.finish_and_clear();
+            let end = publisher.run_end("non_finite", sim.step, sim.time_s, broken as u64);
+            publisher.publish(Message::RunEnd(Arc::new(end)));
+            let report = publisher.finish();
+            for f in report.faults() {
+                eprintln!("warning: stage {f}");
             }
             return Err(RunError::NonFinite(e));
         }
-        if !sim.failures.is_empty() {
-            broken += sim.failures.len();
+        let n = tap.after_step(&mut publisher, &mut sim);
+        if n > 0 {
+            broken += n;
             last_break_s = Some(sim.time_s);
         }
-        if sim.step % scene.output.energy_interval_steps == 0 {
-            if let Some(w) = energy_log.as_mut() {
-                write_energy_row(w, &sim.energies())?;
-            }
-        }
-        if sim.step % 200 == 0 {
+        if sim.step.is_multiple_of(100) {
             bar.set_position(sim.step);
-            bar.set_message(format!("t = {:.2} µs, {broken} beams broken", sim.time_s * 1e6));
+            bar.set_message(format!(
+                "t = {:.3} µs, {broken} beams broken, waited {:.2} s on stages",
+                sim.time_s * 1e6,
+                publisher.blocked().as_secs_f64()
+            ));
         }
         if sim.step >= max_steps {
             break if end.time_s.is_some() { EndReason::TimeReached } else { EndReason::MaxTimeReached };
@@ -143,11 +318,22 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         }
     };
     bar.finish_and_clear();
+    let loop_wall_s = loop_start.elapsed().as_secs_f64();
+    tap.last(&mut publisher, &mut sim);
+    let run_end = publisher.run_end(reason.name(), sim.step, sim.time_s, broken as u64);
+    let messages = run_end.messages.clone();
+    let backpressure_wait_s = run_end.backpressure_wait_s;
+    publisher.publish(Message::RunEnd(Arc::new(run_end)));
+    let drain = Instant::now();
+    let report = publisher.finish();
+    let stage_drain_s = drain.elapsed().as_secs_f64();
+    let mut files: Vec<PathBuf> =
+        report.stages.iter().filter_map(|s| s.output.as_ref().ok()).flat_map(|o| o.files.iter().cloned()).collect();
     let energies_end = sim.energies();
-    let summary = RunSummary {
+    let mut summary = RunSummary {
         scene: scene.name.clone(),
         seed: scene.seed,
-        program_version: env!("CARGO_PKG_VERSION").into(),
+        program_version: PROGRAM_VERSION.into(),
         threads: rayon::current_num_threads(),
         particles: sim.particles.len(),
         beams: sim.beams.len(),
@@ -165,18 +351,156 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         last_break_s,
         sphere_contacts_end: sim.touching_pairs(),
         neighbor_list_builds: sim.neighbor_builds(),
+        frame_interval_steps: cadence.frame_interval_steps,
+        energy_interval_steps: cadence.energy_interval_steps,
+        target_interval_steps: cadence.target_interval_steps,
+        messages,
+        backpressure_wait_s,
+        loop_wall_s,
+        stage_drain_s,
+        files: Vec::new(),
+        stage_faults: report.faults(),
     };
     if let Some(dir) = &options.out_dir {
-        if let Some(mut w) = energy_log {
-            write_energy_row(&mut w, &energies_end)?;
-            w.flush()?;
-        }
-        write_json(&dir.join("summary.json"), &summary)?;
         if scene.output.final_state {
-            write_final_state(&dir.join("final_particles.csv"), &sim)?;
+            let path = dir.join("final_particles.csv");
+            write_final_state(&path, &sim)?;
+            files.push(path);
         }
+        let path = dir.join("summary.json");
+        files.push(path.clone());
+        summary.files = files;
+        write_json(&path, &summary)?;
     }
     Ok(summary)
+}
+
+/// The `RunStart` message of a run: scene text, seeds, specimen hash, version, time step.
+fn run_start(scene: &Scene, options: &RunOptions, time_step_s: f64) -> Result<RunStart, RunError> {
+    let scene_toml = match &options.scene_toml {
+        Some(t) => t.clone(),
+        None => toml::to_string(scene).map_err(|e| RunError::Config(format!("scene → TOML: {e}")))?,
+    };
+    let specimen_hash = match &scene.particles.specimen {
+        Some(dir) => {
+            let file = crate::specimen::file::read_specimen(&scene.base_dir.join(dir))
+                .map_err(|e| RunError::Config(format!("particles.specimen: {e}")))?;
+            Some(format!("fnv1a64:{:016x}", file.content_hash))
+        }
+        None => None,
+    };
+    Ok(RunStart {
+        scene_name: scene.name.clone(),
+        scene_toml,
+        seeds: BTreeMap::from([("scene".to_string(), scene.seed)]),
+        specimen_hash,
+        program_version: PROGRAM_VERSION.into(),
+        time_step_s,
+    })
+}
+
+/// What [`replay`] did.
+#[derive(Debug)]
+pub struct ReplaySummary {
+    /// Messages fed to the stages.
+    pub messages: u64,
+    /// Files the stages wrote, plus the recovered recording if any.
+    pub files: Vec<PathBuf>,
+    /// The complete MCAP file rewritten from a partial one (`partial`).
+    pub recovered: Option<PathBuf>,
+    pub stage_faults: Vec<String>,
+    /// `RunEnd.reason` of the recording, `None` when it has no `RunEnd` (a killed run).
+    pub end_reason: Option<String>,
+}
+
+/// Feeds the recording `recording` into the stages of `selection` writing into `out_dir` (its
+/// MCAP recorder excepted: a replay never rewrites its input). With `partial`, the recording is
+/// the `.tmp` of a killed run: its readable prefix is first rewritten into `out_dir/run.mcap`
+/// (`record::mcap::recover`), and that file is replayed.
+pub fn replay(
+    recording: &Path,
+    out_dir: &Path,
+    selection: &OutputSelection,
+    partial: bool,
+) -> Result<ReplaySummary, RunError> {
+    std::fs::create_dir_all(out_dir)?;
+    let (source, recovered) = if partial {
+        let fixed = mcap_path(out_dir);
+        if same_file(recording, &fixed) {
+            return Err(RunError::Config(format!(
+                "--out {}: the recovered recording would overwrite its input {}",
+                out_dir.display(),
+                recording.display()
+            )));
+        }
+        crate::record::mcap::recover(recording, &fixed)?;
+        (fixed.clone(), Some(fixed))
+    } else {
+        (recording.to_path_buf(), None)
+    };
+    let selection = OutputSelection { mcap: false, ..selection.clone() };
+    let stages = stages(&selection, out_dir)?;
+    let report = crate::record::replay::replay(&source, stages, DEFAULT_CAPACITY).map_err(|(e, report)| {
+        for f in report.faults() {
+            eprintln!("warning: stage {f}");
+        }
+        let hint = if partial { "" } else { " (a killed run's .tmp file: add --partial)" };
+        RunError::Config(format!("{}: {e}{hint}", recording.display()))
+    })?;
+    let end_reason = crate::record::replay::read_messages(&source)?.into_iter().rev().find_map(|m| match m {
+        Message::RunEnd(e) => Some(e.reason.clone()),
+        _ => None,
+    });
+    let mut files: Vec<PathBuf> =
+        report.stages.iter().filter_map(|s| s.output.as_ref().ok()).flat_map(|o| o.files.iter().cloned()).collect();
+    files.extend(recovered.iter().cloned());
+    Ok(ReplaySummary {
+        messages: report.published_total(),
+        files,
+        recovered,
+        stage_faults: report.faults(),
+        end_reason,
+    })
+}
+
+fn same_file(a: &Path, b: &Path) -> bool {
+    match (a.canonicalize(), b.canonicalize()) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
+}
+
+/// Where each output went and how to open it, one line per kind of file.
+pub fn open_hints(files: &[PathBuf]) -> String {
+    let mut out = String::new();
+    let mut tables_done = false;
+    for f in files {
+        let shown = f.display();
+        let name = f.file_name().and_then(|n| n.to_str()).unwrap_or_default();
+        let line = if name.ends_with(".mcap") {
+            format!(
+                "  {shown}\n      python3 -c \"from mcap.reader import make_reader; r = make_reader(open('{shown}', 'rb')); \
+                 print(r.get_summary().statistics)\"   (or: python3 tools/check_mcap.py {shown})"
+            )
+        } else if name.ends_with(".parquet") {
+            if tables_done {
+                continue;
+            }
+            tables_done = true;
+            let dir = f.parent().unwrap_or(Path::new(".")).display();
+            format!(
+                "  {dir}/*.parquet\n      duckdb -c \"SELECT time_s, kinetic_translational_j, beam_elastic_j FROM \
+                 '{dir}/energies.parquet' LIMIT 5\""
+            )
+        } else if name.ends_with(".rrd") {
+            format!("  {shown}\n      rerun {shown}   (pip install rerun-sdk==0.36.3)")
+        } else {
+            format!("  {shown}")
+        };
+        out.push_str(&line);
+        out.push('\n');
+    }
+    out
 }
 
 fn progress_bar(show: bool, steps: u64) -> indicatif::ProgressBar {
@@ -186,37 +510,12 @@ fn progress_bar(show: bool, steps: u64) -> indicatif::ProgressBar {
     let bar = indicatif::ProgressBar::new(steps);
     bar.set_style(
         indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
+            "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
         )
         .expect("valid template")
         .progress_chars("=> "),
     );
     bar
-}
-
-const ENERGY_HEADER: &str = "time_s,kinetic_translational_j,kinetic_rotational_j,beam_elastic_j,contact_elastic_j,\
-plate_contact_elastic_j,plate_work_j,external_work_j,contact_damping_dissipated_j,plate_damping_dissipated_j,friction_dissipated_j,\
-background_damping_dissipated_j,breakage_dissipated_j,balance_j";
-
-fn write_energy_row(w: &mut impl Write, e: &Energies) -> std::io::Result<()> {
-    writeln!(
-        w,
-        "{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
-        e.time_s,
-        e.kinetic_translational_j,
-        e.kinetic_rotational_j,
-        e.beam_elastic_j,
-        e.contact_elastic_j,
-        e.plate_contact_elastic_j,
-        e.plate_work_j,
-        e.external_work_j,
-        e.contact_damping_dissipated_j,
-        e.plate_damping_dissipated_j,
-        e.friction_dissipated_j,
-        e.background_damping_dissipated_j,
-        e.breakage_dissipated_j,
-        e.balance_j()
-    )
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> std::io::Result<()> {

@@ -35,33 +35,34 @@ impl SimulationTap {
     /// Publishes the final frame, energies and target state if the cadence did not just do so.
     pub fn last(&self, publisher: &mut Publisher, sim: &mut Simulation) {
         let s = sim.step;
-        let due = |n: u64| n > 0 && s % n == 0;
+        let due = |n: u64| n > 0 && s.is_multiple_of(n);
         if self.frame_interval_steps > 0 && !due(self.frame_interval_steps) {
             publisher.publish(Message::Frame(Arc::new(Frame::from_simulation(sim))));
         }
         if self.energy_interval_steps > 0 && !due(self.energy_interval_steps) {
             publisher.publish(Message::EnergySample(EnergySample::from_simulation(sim)));
         }
-        if self.target_interval_steps > 0 && !due(self.target_interval_steps) {
-            if let Some(t) = TargetState::from_simulation(sim) {
-                publisher.publish(Message::TargetState(t));
-            }
+        if self.target_interval_steps > 0
+            && !due(self.target_interval_steps)
+            && let Some(t) = TargetState::from_simulation(sim)
+        {
+            publisher.publish(Message::TargetState(t));
         }
     }
 
     fn sample(&self, publisher: &mut Publisher, sim: &mut Simulation, all: bool) {
         let step = sim.step;
-        let due = |n: u64| n > 0 && (all || step % n == 0);
+        let due = |n: u64| n > 0 && (all || step.is_multiple_of(n));
         if due(self.frame_interval_steps) {
             publisher.publish(Message::Frame(Arc::new(Frame::from_simulation(sim))));
         }
         if due(self.energy_interval_steps) {
             publisher.publish(Message::EnergySample(EnergySample::from_simulation(sim)));
         }
-        if due(self.target_interval_steps) {
-            if let Some(t) = TargetState::from_simulation(sim) {
-                publisher.publish(Message::TargetState(t));
-            }
+        if due(self.target_interval_steps)
+            && let Some(t) = TargetState::from_simulation(sim)
+        {
+            publisher.publish(Message::TargetState(t));
         }
     }
 }
