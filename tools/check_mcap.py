@@ -8,10 +8,11 @@ the counters in /run_end match the messages present, that frame arrays have the 
 and that the metadata record `run` and the attachment `scene.toml` are there.
 
     pip install mcap==1.6.* mcap-protobuf-support pyarrow duckdb
-    python tools/check_mcap.py RUN.mcap [--tables DIR] [--partial]
+    python tools/check_mcap.py RUN.mcap [--tables DIR] [--partial] [--end-reason REASON]
 
 --partial: the file is the .tmp of a killed run (no summary, maybe a cut record); read the
 readable prefix with the streaming reader and check what is there.
+--end-reason: the /run_end message must give this reason (e.g. interrupted after a Ctrl-C).
 Exit status 0 when every check passes.
 """
 import argparse
@@ -162,8 +163,13 @@ def check_partial(path):
 def check_tables(d, end):
     import duckdb
     import pyarrow.parquet as pq
+    import glob
+    import os
     units = {}
-    for t in ["frames", "breaks", "energies", "target", "summary"]:
+    names = sorted(os.path.basename(p)[:-len(".parquet")] for p in glob.glob(f"{d}/*.parquet"))
+    missing = {"frames", "breaks", "energies", "target", "summary"} - set(names)
+    assert not missing, f"missing tables: {missing}"
+    for t in names:  # every table in the folder, the analysis tables included
         schema = pq.read_schema(f"{d}/{t}.parquet")
         for field in schema:
             md = field.metadata or {}
@@ -183,7 +189,7 @@ def check_tables(d, end):
     (reason, steps), = q(f"select end_reason, steps from '{d}/summary.parquet'")
     assert reason == end["reason"] and steps == end["step"]
     print(f"{d}: ok, duckdb reads {rows} frame rows ({frames} frames x {particles} particles), {breaks} breaks, "
-          f"{energies} energy rows; units present on every column")
+          f"{energies} energy rows; units present on every column of {len(names)} tables")
 
 
 def main():
@@ -191,11 +197,15 @@ def main():
     ap.add_argument("mcap")
     ap.add_argument("--tables", help="folder of the run's Parquet tables")
     ap.add_argument("--partial", action="store_true", help="the unfinished .tmp of a killed run")
+    ap.add_argument("--end-reason", help="the reason /run_end must give")
     a = ap.parse_args()
     if a.partial:
         check_partial(a.mcap)
         return 0
     end = check_complete(a.mcap)
+    if a.end_reason is not None:
+        assert end["reason"] == a.end_reason, f"/run_end reason {end['reason']!r}, expected {a.end_reason!r}"
+        print(f"{a.mcap}: /run_end reason {end['reason']} at step {end['step']}")
     if a.tables:
         check_tables(a.tables, end)
     return 0

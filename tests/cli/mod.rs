@@ -1,0 +1,122 @@
+//! Shared by the tests that drive the built `sonofrag` binary (replay, interrupt, rerun): the
+//! binary, a fresh output folder, the small breaking scene and the Python readers.
+
+#![allow(dead_code)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The built binary.
+pub fn bin() -> &'static str {
+    env!("CARGO_BIN_EXE_sonofrag")
+}
+
+/// An empty folder for one test's outputs.
+pub fn out_dir(name: &str) -> PathBuf {
+    let d = Path::new(env!("CARGO_TARGET_TMPDIR")).join("cli").join(name);
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A lattice ball of 8.4 mm (2 103 particles, 5 730 beams) at 145 m/s on a static plate: beams
+/// start to break within the first µs of contact (347 by 3 µs). `end` is the `[end]` section, `output` extra
+/// `[output]` lines.
+pub fn small_breaking_scene(end: &str, output: &str) -> String {
+    format!(
+        r#"
+name = "small-breaking-ball"
+seed = 3
+
+[particles]
+impact_velocity_m_per_s = 145.0
+gap_m = 1e-6
+
+[particles.lattice_ball]
+diameter_m = 8.4e-3
+spacing_m = 0.5e-3
+
+[target]
+kind = "static"
+
+[integrator]
+scheme = "gear6"
+time_step_s = 3e-9
+
+[end]
+{end}
+
+[output]
+frame_interval_s = 0.5e-6
+energy_interval_steps = 20
+target_interval_steps = 10
+{output}
+"#
+    )
+}
+
+/// Writes `text` to `dir/scene.toml` and returns the path.
+pub fn write_scene(dir: &Path, text: &str) -> PathBuf {
+    let p = dir.join("scene.toml");
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Runs the binary with `args`; panics with its output unless it exits 0.
+pub fn sonofrag_ok(args: &[&std::ffi::OsStr]) -> Output {
+    let out = Command::new(bin()).args(args).output().unwrap();
+    if !out.status.success() {
+        panic!(
+            "sonofrag {:?} failed ({}):\n{}{}",
+            args,
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    out
+}
+
+/// The Python with the readers (.ci/run makes it and sets SONOFRAG_PYTHON). `None`, with a
+/// message, only when SONOFRAG_PYTHON is unset; set but missing is a failure.
+pub fn python(test: &str) -> Option<PathBuf> {
+    match std::env::var_os("SONOFRAG_PYTHON") {
+        None => {
+            if std::env::var_os("CI").is_some() {
+                panic!("{test}: CI is set but SONOFRAG_PYTHON is not: run the tests through .ci/run");
+            }
+            eprintln!("{test}: SKIPPING the Python reader checks: SONOFRAG_PYTHON is unset (.ci/run sets it)");
+            None
+        }
+        Some(p) => {
+            let p = PathBuf::from(p);
+            assert!(p.exists(), "SONOFRAG_PYTHON={} does not exist: run .ci/run", p.display());
+            Some(p)
+        }
+    }
+}
+
+/// Runs `python tools/<script> args…`; panics with its output unless it exits 0.
+pub fn python_tool(py: &Path, script: &str, args: &[&std::ffi::OsStr]) -> String {
+    let out = Command::new(py)
+        .arg(Path::new(env!("CARGO_MANIFEST_DIR")).join("tools").join(script))
+        .args(args)
+        .output()
+        .unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    eprintln!("{text}");
+    assert!(out.status.success(), "tools/{script} failed:\n{text}");
+    text
+}
+
+/// Every `*.parquet` in `dir`, sorted by name.
+pub fn parquet_files(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| n.ends_with(".parquet"))
+        .collect();
+    v.sort();
+    v
+}
