@@ -377,3 +377,32 @@ fn python_reader() -> String {
     }
     py
 }
+
+#[test]
+fn output_section_cadences_and_errors() {
+    use sonofrag::scene::{Recorder, Scene, validate};
+    let with_output = |output: &str| format!("{SCENE}\n[output]\n{output}\n");
+    // Seconds round to whole steps (dt = 3 ns): 1 µs → 333 steps; defaults: 100, 10, 2 µs.
+    let s = Scene::from_toml(&with_output("frame_interval_s = 1e-6\ntarget_interval_steps = 0"), "t").unwrap();
+    validate(&s).unwrap();
+    let c = s.output.cadence(3e-9);
+    assert_eq!((c.frame_interval_steps, c.energy_interval_steps, c.target_interval_steps), (333, 100, 0));
+    let d = Scene::from_toml(SCENE, "t").unwrap();
+    assert_eq!(d.output.cadence(3e-9).frame_interval_steps, 667);
+    assert!(
+        d.output.records(Recorder::Mcap) && d.output.records(Recorder::Parquet) && d.output.records(Recorder::Rerun)
+    );
+
+    let errors = |output: &str| {
+        let s = Scene::from_toml(&with_output(output), "t").unwrap();
+        validate(&s).unwrap_err().to_string()
+    };
+    let e = errors("frame_interval_steps = 10\nframe_interval_s = 1e-6");
+    assert!(e.contains("output.frame_interval_s") && e.contains("only one of"), "{e}");
+    let e = errors("energy_interval_s = -1e-6");
+    assert!(e.contains("output.energy_interval_s") && e.contains("-0.000001") && e.contains("> 0"), "{e}");
+    let e = errors("recorders = [\"mcap\", \"mcap\"]");
+    assert!(e.contains("output.recorders") && e.contains("at most once"), "{e}");
+    let e = Scene::from_toml(&with_output("recorders = [\"hdf5\"]"), "t").unwrap_err().to_string();
+    assert!(e.contains("hdf5") && e.contains("mcap") && e.contains("rerun"), "{e}");
+}
