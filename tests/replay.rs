@@ -6,7 +6,7 @@ mod cli;
 
 use std::ffi::OsStr;
 
-use cli::{out_dir, parquet_files, python, python_tool, small_breaking_scene, sonofrag_ok, write_scene};
+use cli::{impact, out_dir, parquet_files, python, python_tool, small_breaking_scene, sonofrag_ok, write_scene};
 
 #[test]
 fn live_and_replayed_tables_are_byte_identical() {
@@ -14,17 +14,7 @@ fn live_and_replayed_tables_are_byte_identical() {
     // 3 µs: contact at ≈ 7 ns, the first beams break about 1 µs later.
     let scene = write_scene(&dir, &small_breaking_scene("time_s = 3e-6", ""));
     let live = dir.join("live");
-    let out = sonofrag_ok(&[
-        "impact".as_ref(),
-        "--scene".as_ref(),
-        scene.as_os_str(),
-        "--out".as_ref(),
-        live.as_os_str(),
-        "--quiet".as_ref(),
-        "--no-rerun".as_ref(),
-    ]);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!("{stdout}");
+    let stdout = impact(&scene, &live, &["--no-rerun"]);
     // The CLI says where each output went and how to open it.
     assert!(stdout.contains("run.mcap") && stdout.contains("duckdb -c") && stdout.contains("energies.parquet"));
     let summary: serde_json::Value =

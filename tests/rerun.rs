@@ -6,23 +6,14 @@
 
 mod cli;
 
-use cli::{out_dir, python, python_tool, small_breaking_scene, sonofrag_ok, write_scene};
+use cli::{impact, out_dir, python, python_tool, small_breaking_scene, sonofrag_ok, write_scene};
 
 #[test]
 fn impact_and_replay_write_an_rrd_that_the_rerun_cli_reads() {
     let dir = out_dir("rerun");
     let scene = write_scene(&dir, &small_breaking_scene("time_s = 3e-6", "recorders = [\"mcap\", \"rerun\"]"));
     let live = dir.join("live");
-    let out = sonofrag_ok(&[
-        "impact".as_ref(),
-        "--scene".as_ref(),
-        scene.as_os_str(),
-        "--out".as_ref(),
-        live.as_os_str(),
-        "--quiet".as_ref(),
-    ]);
-    let stdout = String::from_utf8_lossy(&out.stdout);
-    eprintln!("{stdout}");
+    let stdout = impact(&scene, &live, &[]);
     assert!(stdout.contains(&format!("rerun {}", live.join("run.rrd").display())), "the CLI says how to open it");
     assert!(!live.join("tables").exists(), "output.recorders without parquet writes no tables");
     let rrd = std::fs::metadata(live.join("run.rrd")).unwrap().len();

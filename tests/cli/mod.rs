@@ -77,6 +77,17 @@ pub fn sonofrag_ok(args: &[&std::ffi::OsStr]) -> Output {
     out
 }
 
+/// `sonofrag impact --scene SCENE --out OUT --quiet EXTRA…`; returns its stdout (echoed).
+pub fn impact(scene: &Path, out: &Path, extra: &[&str]) -> String {
+    let mut args: Vec<&std::ffi::OsStr> =
+        vec!["impact".as_ref(), "--scene".as_ref(), scene.as_os_str(), "--out".as_ref(), out.as_os_str()];
+    args.push("--quiet".as_ref());
+    args.extend(extra.iter().map(std::ffi::OsStr::new));
+    let stdout = String::from_utf8_lossy(&sonofrag_ok(&args).stdout).into_owned();
+    eprintln!("{stdout}");
+    stdout
+}
+
 /// The Python with the readers (.ci/run makes it and sets SONOFRAG_PYTHON). `None`, with a
 /// message, only when SONOFRAG_PYTHON is unset; set but missing is a failure.
 pub fn python(test: &str) -> Option<PathBuf> {
