@@ -4,11 +4,12 @@
 //! 145 m/s on a static plate, dt = 3 ns, run through `sonofrag::run::run` with the default
 //! `[output]` cadences (a frame every 2 µs, energies every 100 steps, the plate every 10) and
 //! (a) every recorder on (MCAP, Parquet, Rerun), (b) none. Prints the simulation loop's steps per
-//! second for both (medians of interleaved repeats), the wait on backpressure, the time the stages
+//! second for both (medians of interleaved repeats; "none" still runs the tap, which samples the
+//! energies at the same cadence, so the difference is the recorders' cost), the wait on backpressure, the time the stages
 //! needed after the loop to finish their files, and the recording size per simulated µs.
 //!
 //! `SONOFRAG_BENCH_STEPS` (default 1500) sets the steps per run, `SONOFRAG_BENCH_REPEATS`
-//! (default 3) the repeats of each configuration.
+//! (default 4) the repeats of each configuration, run in ABBA order.
 
 use std::path::Path;
 
@@ -49,38 +50,63 @@ fn size(path: &Path) -> u64 {
     }
 }
 
+/// CPU time of this process, all threads, from /proc/self/stat (Linux; clock ticks of 10 ms) \[s].
+fn cpu_s() -> f64 {
+    let stat = std::fs::read_to_string("/proc/self/stat").unwrap_or_default();
+    let fields: Vec<&str> = stat.rsplit(')').next().unwrap_or("").split_whitespace().collect();
+    let ticks = |i: usize| fields.get(i).and_then(|f| f.parse::<f64>().ok()).unwrap_or(f64::NAN);
+    // After the ")" the state is field 0, so utime (field 14 of the whole line) is 11, stime 12.
+    (ticks(11) + ticks(12)) / 100.0
+}
+
 fn main() {
     let env = |k: &str, d: u64| std::env::var(k).ok().and_then(|s| s.parse().ok()).unwrap_or(d);
     let steps = env("SONOFRAG_BENCH_STEPS", 1500);
-    let repeats = env("SONOFRAG_BENCH_REPEATS", 3);
+    let repeats = env("SONOFRAG_BENCH_REPEATS", 4);
     let s = Scene::from_toml(&scene(steps), "bench").expect("bench scene");
     let out = Path::new(env!("CARGO_TARGET_TMPDIR")).join("bench-pipeline");
     println!("threads: {}; {steps} steps per run, {repeats} interleaved repeats", rayon::current_num_threads());
     let mut none = Vec::new();
     let mut all = Vec::new();
-    let mut last: Option<RunSummary> = None;
+    let (mut cpu_none, mut cpu_all) = (Vec::new(), Vec::new());
+    let mut last: Option<(RunSummary, Vec<(&str, u64)>)> = None;
     for r in 0..repeats {
-        for (label, selection) in [("none", OutputSelection::none()), ("all", OutputSelection::default())] {
+        // ABBA order, so that a drift of the machine's load affects both configurations alike.
+        let mut order = [("none", OutputSelection::none()), ("all", OutputSelection::default())];
+        if r % 2 == 1 {
+            order.reverse();
+        }
+        for (label, selection) in order {
             let _ = std::fs::remove_dir_all(&out);
             let options = RunOptions { out_dir: Some(out.clone()), outputs: Some(selection), ..RunOptions::default() };
+            let cpu0 = cpu_s();
             let summary = run(&s, &options).expect("bench run");
+            let cpu_per_step_ms = (cpu_s() - cpu0) * 1e3 / summary.steps as f64;
             assert!(summary.stage_faults.is_empty(), "{:?}", summary.stage_faults);
             let rate = summary.steps as f64 / summary.loop_wall_s;
             println!(
                 "  repeat {r} {label:>4}: {rate:7.1} steps/s (loop {:.2} s, backpressure wait {:.3} s, stages finished \
-                 {:.2} s after the loop)",
+                 {:.2} s after the loop; CPU of all threads {cpu_per_step_ms:.2} ms per step)",
                 summary.loop_wall_s, summary.backpressure_wait_s, summary.stage_drain_s
             );
             if label == "none" {
                 none.push(rate);
+                cpu_none.push(cpu_per_step_ms);
             } else {
                 all.push(rate);
-                last = Some(summary);
+                cpu_all.push(cpu_per_step_ms);
+                let sizes = vec![
+                    ("run.mcap", size(&out.join("run.mcap"))),
+                    ("tables/*.parquet", size(&out.join("tables"))),
+                    ("run.rrd", size(&out.join("run.rrd"))),
+                ];
+                last = Some((summary, sizes));
             }
         }
     }
-    let summary = last.expect("one run");
+    let (summary, sizes) = last.expect("one run");
     let (a, n) = (median(all), median(none));
+    let (ca, cn) = (median(cpu_all), median(cpu_none));
     println!(
         "\n{} particles, {} beams, {} steps ({:.2} µs simulated)",
         summary.particles,
@@ -88,20 +114,16 @@ fn main() {
         summary.steps,
         summary.simulated_time_s * 1e6
     );
-    println!("  steps/s, no recorder          {n:8.1}");
+    println!("  steps/s, no recorder          {n:8.1}   (median)");
     println!("  steps/s, every recorder       {a:8.1}   ({:+.1} %)", (a / n - 1.0) * 100.0);
+    println!("  CPU ms per step, no recorder  {cn:8.2}   (all threads, median)");
+    println!("  CPU ms per step, every rec.   {ca:8.2}   ({:+.1} %)", (ca / cn - 1.0) * 100.0);
     println!("  messages (last run, all):     {:?}", summary.messages);
     let us = summary.simulated_time_s * 1e6;
-    let files = [
-        ("run.mcap", out.join("run.mcap")),
-        ("tables/*.parquet", out.join("tables")),
-        ("run.rrd", out.join("run.rrd")),
-    ];
     let mut total = 0;
-    for (name, p) in &files {
-        let b = size(p);
+    for (name, b) in &sizes {
         total += b;
-        println!("  {name:<18} {:9.1} kB  = {:8.1} kB per simulated µs", b as f64 / 1e3, b as f64 / 1e3 / us);
+        println!("  {name:<18} {:9.1} kB  = {:8.1} kB per simulated µs", *b as f64 / 1e3, *b as f64 / 1e3 / us);
     }
     println!(
         "  all recordings     {:9.1} kB  = {:8.1} kB per simulated µs",
