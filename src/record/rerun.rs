@@ -16,7 +16,10 @@
 
 use std::path::{Path, PathBuf};
 
-use rerun::{Boxes3D, Color, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder, Scalars};
+use rerun::{
+    AsComponents, Boxes3D, Color, EntityPath, LineStrips3D, Points3D, RecordingStream, RecordingStreamBuilder,
+    RecordingStreamError, Scalars,
+};
 
 use super::{RecordError, Viewer, temporary_path};
 use crate::analysis::fragments::FragmentTracker;
@@ -26,7 +29,7 @@ use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
 pub struct RerunRecorder {
     path: PathBuf,
     tmp: PathBuf,
-    rec: Option<RecordingStream>,
+    rec: Option<Streams>,
     topology: Option<std::sync::Arc<Topology>>,
     tracker: Option<FragmentTracker>,
     /// Broken beams so far: ends and failure time \[s].
@@ -49,18 +52,24 @@ impl RerunRecorder {
         let tmp = temporary_path(&path);
         let err = |e: &dyn std::fmt::Display| RecordError::Format(format!("rerun: {e}"));
         let file = rerun::sink::FileSink::new(&tmp).map_err(|e| err(&e))?;
-        let builder = RecordingStreamBuilder::new("sonofrag");
-        let rec = match viewer {
-            Viewer::None => builder.set_sinks((file,)),
+        let file = RecordingStreamBuilder::new("sonofrag").set_sinks((file,)).map_err(|e| err(&e))?;
+        // The viewer gets a stream of its own, so that a viewer that is gone cannot hold up the
+        // file's closing (a gRPC sink blocks its stream's drop until it has delivered).
+        let viewer = match viewer {
+            Viewer::None => None,
             Viewer::Spawn => {
                 let opts = rerun::SpawnOptions::default();
                 rerun::spawn(&opts).map_err(|e| err(&e))?;
-                let url = format!("rerun+http://{}/proxy", opts.connect_addr());
-                builder.set_sinks((file, grpc_sink(&url)?))
+                Some(format!("rerun+http://{}/proxy", opts.connect_addr()))
             }
-            Viewer::Connect(url) => builder.set_sinks((file, grpc_sink(url)?)),
+            Viewer::Connect(url) => Some(url.clone()),
         }
-        .map_err(|e| err(&e))?;
+        .map(|url| -> Result<RecordingStream, RecordError> {
+            let sink = grpc_sink(&url)?;
+            RecordingStreamBuilder::new("sonofrag").set_sinks((sink,)).map_err(|e| err(&e))
+        })
+        .transpose()?;
+        let rec = Streams { file, viewer };
         Ok(Self {
             path,
             tmp,
@@ -81,11 +90,9 @@ impl RerunRecorder {
 
     fn write(&mut self, msg: &Message) -> Result<(), RecordError> {
         let rec = self.rec.as_ref().ok_or_else(|| RecordError::Format("rerun recorder already finished".into()))?;
-        let err = |e: rerun::RecordingStreamError| RecordError::Format(format!("rerun: {e}"));
         match msg {
             Message::RunStart(r) => {
-                rec.log_static("run", &rerun::TextDocument::new(format!("{} ({})", r.scene_name, r.program_version)))
-                    .map_err(err)?;
+                rec.log_static("run", &rerun::TextDocument::new(format!("{} ({})", r.scene_name, r.program_version)))?;
             }
             Message::Topology(t) => {
                 let tracker = FragmentTracker::new(t.particle_count(), &t.beam_ends, &t.intact, &t.mass_kg)
@@ -101,7 +108,7 @@ impl RerunRecorder {
                 }
             }
             Message::Frame(f) => {
-                set_time(rec, f.step, f.time_s);
+                rec.set_time(f.step, f.time_s);
                 let topo = self.topology.as_ref().ok_or_else(|| RecordError::Format("frame before topology".into()))?;
                 self.points.clear();
                 self.points.extend(f.position_m.iter().map(|p| [p[0] as f32, p[1] as f32, p[2] as f32]));
@@ -119,21 +126,19 @@ impl RerunRecorder {
                     &Points3D::new(self.points.iter().copied())
                         .with_radii(radii)
                         .with_colors(self.colors.iter().copied()),
-                )
-                .map_err(err)?;
+                )?;
                 let t_max = f.time_s.max(f64::MIN_POSITIVE);
                 let strips = self.broken.iter().map(|(e, _)| [self.points[e[0] as usize], self.points[e[1] as usize]]);
                 let colors = self.broken.iter().map(|(_, t)| ramp(t / t_max));
                 let radius = topo.radius_m.iter().copied().fold(f64::INFINITY, f64::min) as f32 * 0.3;
-                rec.log("world/broken_beams", &LineStrips3D::new(strips).with_colors(colors).with_radii([radius]))
-                    .map_err(err)?;
+                rec.log("world/broken_beams", &LineStrips3D::new(strips).with_colors(colors).with_radii([radius]))?;
                 self.log_counts(rec)?;
                 if self.plate_box.is_none() {
                     self.plate_box = Some(plate_box(&f.position_m, &topo.radius_m));
                 }
             }
             Message::EnergySample(s) => {
-                set_time(rec, s.step, s.energies.time_s);
+                rec.set_time(s.step, s.energies.time_s);
                 let e = &s.energies;
                 for (name, v) in [
                     ("kinetic_translational_j", e.kinetic_translational_j),
@@ -150,14 +155,14 @@ impl RerunRecorder {
                     ("breakage_dissipated_j", e.breakage_dissipated_j),
                     ("balance_j", e.balance_j()),
                 ] {
-                    rec.log(format!("energy/{name}"), &Scalars::single(v)).map_err(err)?;
+                    rec.log(format!("energy/{name}"), &Scalars::single(v))?;
                 }
                 self.log_counts(rec)?;
             }
             Message::TargetState(t) => {
-                set_time(rec, t.step, t.time_s);
-                rec.log("target/plate_force_n", &Scalars::single(t.plate_force_n)).map_err(err)?;
-                rec.log("target/plate_height_m", &Scalars::single(t.plate_height_m)).map_err(err)?;
+                rec.set_time(t.step, t.time_s);
+                rec.log("target/plate_force_n", &Scalars::single(t.plate_force_n))?;
+                rec.log("target/plate_height_m", &Scalars::single(t.plate_height_m))?;
                 // The slab moves only when the plate does (a static plate is logged once).
                 if let Some((c, h)) = self.plate_box {
                     let moved =
@@ -168,36 +173,76 @@ impl RerunRecorder {
                             "world/plate",
                             &Boxes3D::from_centers_and_half_sizes([centre], [h])
                                 .with_colors([Color::from_unmultiplied_rgba(150, 150, 160, 160)]),
-                        )
-                        .map_err(err)?;
+                        )?;
                         self.last_plate_height_m = Some(t.plate_height_m);
                     }
                 }
             }
             Message::RunEnd(r) => {
-                rec.log_static("run_end", &rerun::TextDocument::new(format!("{} at step {}", r.reason, r.step)))
-                    .map_err(err)?;
+                rec.log_static("run_end", &rerun::TextDocument::new(format!("{} at step {}", r.reason, r.step)))?;
             }
         }
         Ok(())
     }
 
-    fn log_counts(&self, rec: &RecordingStream) -> Result<(), RecordError> {
-        let err = |e: rerun::RecordingStreamError| RecordError::Format(format!("rerun: {e}"));
-        rec.log("counts/broken_beams", &Scalars::single(self.broken.len() as f64)).map_err(err)?;
+    fn log_counts(&self, rec: &Streams) -> Result<(), RecordError> {
+        rec.log("counts/broken_beams", &Scalars::single(self.broken.len() as f64))?;
         if let Some(tr) = &self.tracker {
-            rec.log("counts/fragments", &Scalars::single(tr.n_fragments() as f64)).map_err(err)?;
+            rec.log("counts/fragments", &Scalars::single(tr.n_fragments() as f64))?;
         }
         Ok(())
     }
 
     fn close(&mut self) -> Result<(), RecordError> {
-        let Some(rec) = self.rec.take() else { return Ok(()) };
-        rec.flush_blocking().map_err(|e| RecordError::Format(format!("rerun: flush: {e}")))?;
-        // Dropping the last handle closes the sinks; the file sink finishes writing then.
-        drop(rec);
+        let Some(Streams { file, viewer }) = self.rec.take() else { return Ok(()) };
+        file.flush_blocking().map_err(|e| RecordError::Format(format!("rerun: flush: {e}")))?;
+        // Dropping the last handle closes the file sink; it finishes writing then.
+        drop(file);
         std::fs::rename(&self.tmp, &self.path)?;
+        if let Some(v) = viewer {
+            match v.flush_with_timeout(std::time::Duration::from_secs(10)) {
+                Ok(()) => drop(v),
+                Err(e) => {
+                    // Dropping would wait for the viewer forever; the process ends soon anyway.
+                    eprintln!("warning: rerun viewer: {e}; {} is complete", self.path.display());
+                    std::mem::forget(v);
+                }
+            }
+        }
         Ok(())
+    }
+}
+
+/// The file stream and, when asked, the viewer's stream: every call goes to both.
+struct Streams {
+    file: RecordingStream,
+    viewer: Option<RecordingStream>,
+}
+
+impl Streams {
+    fn each(&self, mut f: impl FnMut(&RecordingStream) -> Result<(), RecordingStreamError>) -> Result<(), RecordError> {
+        for r in std::iter::once(&self.file).chain(self.viewer.as_ref()) {
+            f(r).map_err(|e| RecordError::Format(format!("rerun: {e}")))?;
+        }
+        Ok(())
+    }
+
+    fn log(&self, path: impl Into<EntityPath>, a: &impl AsComponents) -> Result<(), RecordError> {
+        let path = path.into();
+        self.each(|r| r.log(path.clone(), a))
+    }
+
+    fn log_static(&self, path: impl Into<EntityPath>, a: &impl AsComponents) -> Result<(), RecordError> {
+        let path = path.into();
+        self.each(|r| r.log_static(path.clone(), a))
+    }
+
+    fn set_time(&self, step: u64, time_s: f64) {
+        let _ = self.each(|r| {
+            r.set_duration_secs("sim_time", time_s);
+            r.set_time_sequence("step", step as i64);
+            Ok(())
+        });
     }
 }
 
@@ -208,11 +253,6 @@ fn grpc_sink(url: &str) -> Result<rerun::sink::GrpcSink, RecordError> {
             "--connect {url}: expected a Rerun proxy URL such as rerun+http://127.0.0.1:9876/proxy"
         ))),
     }
-}
-
-fn set_time(rec: &RecordingStream, step: u64, time_s: f64) {
-    rec.set_duration_secs("sim_time", time_s);
-    rec.set_time_sequence("step", step as i64);
 }
 
 fn norm(v: &[f64; 3]) -> f64 {
