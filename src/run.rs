@@ -301,8 +301,9 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         if sim.step.is_multiple_of(100) {
             bar.set_position(sim.step);
             bar.set_message(format!(
-                "t = {:.3} µs, {broken} beams broken, waited {:.2} s on stages",
+                "t = {:.3} µs, {:.0} steps/s, {broken} beams broken, {:.2} s waited on stages",
                 sim.time_s * 1e6,
+                sim.step as f64 / loop_start.elapsed().as_secs_f64().max(1e-9),
                 publisher.blocked().as_secs_f64()
             ));
         }
@@ -509,11 +510,9 @@ fn progress_bar(show: bool, steps: u64) -> indicatif::ProgressBar {
     }
     let bar = indicatif::ProgressBar::new(steps);
     bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{elapsed_precise} [{bar:30}] {pos}/{len} steps ({per_sec}, eta {eta}) {msg}",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:24}] {pos}/{len} steps, eta {eta}: {msg}")
+            .expect("valid template")
+            .progress_chars("=> "),
     );
     bar
 }
