@@ -27,6 +27,7 @@ EXPECTED = [
     "/counts/broken_beams",
     "/counts/fragments",
     "/target/plate_force_n",
+    "/damage/azimuthal_correlation_g",
 ]
 
 
@@ -59,8 +60,8 @@ def main():
     missing = [e for e in EXPECTED + a.entity if e not in text]
     assert not missing, f"entities missing from `rerun rrd print`: {missing}\n{text[:4000]}"
     assert "index_name: sim_time" in text, "no sim_time timeline"
-    archetypes = [n for n in ["Points3D", "LineStrips3D", "Boxes3D", "Scalars"] if n in text]
-    assert len(archetypes) == 4, f"archetypes found: {archetypes}"
+    archetypes = [n for n in ["Points3D", "LineStrips3D", "Boxes3D", "Scalars", "BarChart"] if n in text]
+    assert len(archetypes) == 5, f"archetypes found: {archetypes}"
     print(f"{a.rrd}: ok ({version}): rrd verify passed; rrd print lists {len(EXPECTED + a.entity)} expected "
           f"entities on the sim_time timeline, archetypes {archetypes}")
     return 0

@@ -9,6 +9,7 @@
 //! | `energy/<component>_j` | `Scalars`, every component of the balance (model.md §8) | `EnergySample` |
 //! | `counts/broken_beams`, `counts/fragments` | `Scalars` | `EnergySample`, `Frame` |
 //! | `target/plate_force_n`, `target/plate_height_m` | `Scalars` | `TargetState` |
+//! | `damage/azimuthal_correlation_g` | `BarChart`, g(θ) of the broken beams' azimuths about the impact axis, θ in 36 bins over 0 … π (model.md §8, [`AzimuthalCorrelation`]; flat 1 for uncorrelated azimuths) | `Frame`, `BeamFailed` |
 //!
 //! The `.rrd` is written to `<path>.tmp` and renamed once the stream is flushed and closed, like
 //! the other recorders. Positions are `f32` in the viewer (display only; the exact `f64`s are in
@@ -22,6 +23,7 @@ use rerun::{
 };
 
 use super::{RecordError, Viewer, temporary_path};
+use crate::analysis::damage::AzimuthalCorrelation;
 use crate::analysis::fragments::FragmentTracker;
 use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
 
@@ -34,6 +36,8 @@ pub struct RerunRecorder {
     tracker: Option<FragmentTracker>,
     /// Broken beams so far: ends and failure time \[s].
     broken: Vec<([u32; 2], f64)>,
+    /// Their midpoints at failure \[m] (for g(θ)).
+    broken_mid_m: Vec<nalgebra::Vector3<f64>>,
     /// Plate slab: centre x, y and half sizes \[m], from the first frame.
     plate_box: Option<([f32; 2], [f32; 3])>,
     last_plate_height_m: Option<f64>,
@@ -77,6 +81,7 @@ impl RerunRecorder {
             topology: None,
             tracker: None,
             broken: Vec::new(),
+            broken_mid_m: Vec::new(),
             plate_box: None,
             last_plate_height_m: None,
             points: Vec::new(),
@@ -102,6 +107,7 @@ impl RerunRecorder {
             }
             Message::BeamFailed(b) => {
                 self.broken.push((b.ends, b.time_s));
+                self.broken_mid_m.push(nalgebra::Vector3::from(b.midpoint_m));
                 if let Some(tr) = self.tracker.as_mut() {
                     tr.break_beam(b.beam as usize, b.time_s)
                         .map_err(|e| RecordError::Format(format!("rerun: fragments: {e}")))?;
@@ -135,6 +141,18 @@ impl RerunRecorder {
                 self.log_counts(rec)?;
                 if self.plate_box.is_none() {
                     self.plate_box = Some(plate_box(&f.position_m, &topo.radius_m));
+                }
+                if let Some((c, h)) = self.plate_box
+                    && self.broken_mid_m.len() >= 2
+                {
+                    // Axis through the sample's initial centre; skip midpoints within 2 % of the
+                    // sample's size of it (their azimuth is noise). h[0] = 1.5 × the size.
+                    let fail = |e| RecordError::Format(format!("rerun: g(θ): {e}"));
+                    let mut g = AzimuthalCorrelation::new(36).map_err(fail)?;
+                    g.add(&self.broken_mid_m, [c[0] as f64, c[1] as f64], 0.02 * h[0] as f64 / 1.5).map_err(fail)?;
+                    if g.n_pairs > 0 {
+                        rec.log("damage/azimuthal_correlation_g", &rerun::BarChart::new(g.g()))?;
+                    }
                 }
             }
             Message::EnergySample(s) => {
