@@ -49,8 +49,8 @@ fn sigint_stops_gracefully_and_every_file_is_complete() {
     let mut child = start_long_run(&dir);
     let out = dir.join("out");
     wait_for_recording(&sonofrag::record::temporary_path(&out.join("run.mcap")), 300_000);
-    let status = Command::new("kill").args(["-INT", &child.id().to_string()]).status().unwrap();
-    assert!(status.success());
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
     let t0 = Instant::now();
     let code = loop {
         if let Some(s) = child.try_wait().unwrap() {
