@@ -263,6 +263,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         energy_interval_steps: cadence.energy_interval_steps,
         target_interval_steps: cadence.target_interval_steps,
     };
+    let run_start = run_start(scene, options, dt)?;
     let stages = match &options.out_dir {
         Some(dir) => {
             let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(&scene.output));
@@ -272,7 +273,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
     };
     let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
     let energies_start = sim.energies();
-    tap.start(&mut publisher, run_start(scene, options, dt)?, &mut sim);
+    tap.start(&mut publisher, run_start, &mut sim);
     let end = &scene.end;
     let max_steps = (end.time_s.unwrap_or(end.max_time_s) / dt).round().max(1.0) as u64;
     let bar = progress_bar(options.progress, max_steps);

@@ -249,10 +249,12 @@ impl Table {
         Ok(())
     }
 
-    /// Writes whole columns at once (a frame).
+    /// Writes whole columns at once (a frame) as a row group of their own, so that a frame is
+    /// on disk (and out of memory) once this returns.
     pub fn push_columns(&mut self, cols: Vec<ArrayRef>) -> Result<(), RecordError> {
         self.flush()?;
         self.writer.write(&RecordBatch::try_new(self.schema.clone(), cols)?)?;
+        self.writer.flush()?;
         Ok(())
     }
 
@@ -263,6 +265,8 @@ impl Table {
         let arrays = self.cols.iter_mut().map(Col::take).collect();
         self.rows = 0;
         self.writer.write(&RecordBatch::try_new(self.schema.clone(), arrays)?)?;
+        // Close the row group: at most BATCH_ROWS rows are ever held in memory.
+        self.writer.flush()?;
         Ok(())
     }
 
