@@ -33,6 +33,9 @@ struct RecorderFlags {
     /// Do not write run.rrd.
     #[arg(long)]
     no_rerun: bool,
+    /// Do not run the analysis stages (fragments, mass distribution, damage, energy, summary).
+    #[arg(long)]
+    no_analysis: bool,
     /// Also stream the Rerun view to a viewer started now (`rerun` on PATH).
     #[arg(long, conflicts_with = "connect")]
     spawn: bool,
@@ -46,6 +49,9 @@ impl RecorderFlags {
         s.mcap &= !self.no_mcap;
         s.parquet &= !self.no_parquet;
         s.rerun &= !self.no_rerun;
+        if self.no_analysis {
+            s.analysis = None;
+        }
         s.viewer = match (&self.connect, self.spawn) {
             (Some(url), _) => sonofrag::record::Viewer::Connect(url.clone()),
             (None, true) => sonofrag::record::Viewer::Spawn,
@@ -147,7 +153,7 @@ fn main() -> ExitCode {
             let options = sonofrag::run::RunOptions {
                 out_dir: Some(out.clone()),
                 progress: !quiet,
-                outputs: Some(recorders.apply(sonofrag::run::OutputSelection::from_scene(&scene.output))),
+                outputs: Some(recorders.apply(sonofrag::run::OutputSelection::from_scene(&scene))),
                 scene_toml: std::fs::read_to_string(&scene_path).ok(),
                 interrupt: Some(interrupt),
             };

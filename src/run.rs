@@ -112,19 +112,27 @@ pub struct OutputSelection {
     /// A live viewer besides `run.rrd`.
     pub viewer: Viewer,
     pub mcap_options: McapOptions,
+    /// The analysis stages and their options (`None`: off). A replay takes the options recorded
+    /// with the run's scene, so that it reproduces the live tables.
+    pub analysis: Option<crate::analysis::AnalysisOptions>,
 }
 
 impl Default for OutputSelection {
     /// Every recorder, no viewer.
     fn default() -> Self {
-        Self::from_scene(&Output::default())
+        Self::from_output(&Output::default(), &crate::analysis::AnalysisOptions::default())
     }
 }
 
 impl OutputSelection {
-    /// The recorders a scene's `[output]` asks for.
-    pub fn from_scene(output: &Output) -> Self {
+    /// The stages a scene's `[output]` asks for, with its `[analysis]` options.
+    pub fn from_scene(scene: &Scene) -> Self {
+        Self::from_output(&scene.output, &scene.analysis)
+    }
+
+    fn from_output(output: &Output, analysis: &crate::analysis::AnalysisOptions) -> Self {
         Self {
+            analysis: output.records(Recorder::Analysis).then(|| analysis.clone()),
             mcap: output.records(Recorder::Mcap),
             parquet: output.records(Recorder::Parquet),
             rerun: output.records(Recorder::Rerun),
@@ -135,7 +143,7 @@ impl OutputSelection {
 
     /// Nothing: the bare simulation (benchmarks).
     pub fn none() -> Self {
-        Self { mcap: false, parquet: false, rerun: false, ..Self::default() }
+        Self { mcap: false, parquet: false, rerun: false, analysis: None, ..Self::default() }
     }
 }
 
@@ -168,12 +176,14 @@ pub fn stages(selection: &OutputSelection, out_dir: &Path) -> Result<Vec<Box<dyn
     if selection.rerun {
         stages.push(rerun_stage(&rrd_path(out_dir), &selection.viewer)?);
     }
-    // ── ANALYSIS STAGES ────────────────────────────────────────────────────────────────────────
-    // The lead adds the `bus::Stage` implementations of src/analysis here at merge time, writing
-    // their tables into `tables_dir(out_dir)` through `record::parquet::Table`, e.g.
-    //     stages.push(Box::new(crate::analysis::FragmentStage::create(&tables_dir(out_dir))?));
-    // tests/replay.rs then compares their tables between a live run and its replay, byte for byte.
-    // ────────────────────────────────────────────────────────────────────────────────────────────
+    // The analysis stages write into the same table folder, so that one glob reads a run and
+    // tests/replay.rs compares their tables between a live run and its replay, byte for byte.
+    if let Some(options) = &selection.analysis {
+        let tables = tables_dir(out_dir);
+        std::fs::create_dir_all(&tables)?;
+        stages
+            .extend(crate::analysis::stages::standard(&tables, options).map_err(|e| RunError::Config(e.to_string()))?);
+    }
     Ok(stages)
 }
 
@@ -266,7 +276,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
     let run_start = run_start(scene, options, dt)?;
     let stages = match &options.out_dir {
         Some(dir) => {
-            let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(&scene.output));
+            let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(scene));
             stages(&selection, dir)?
         }
         None => Vec::new(),
@@ -419,6 +429,18 @@ pub struct ReplaySummary {
 /// MCAP recorder excepted: a replay never rewrites its input). With `partial`, the recording is
 /// the `.tmp` of a killed run: its readable prefix is first rewritten into `out_dir/run.mcap`
 /// (`record::mcap::recover`), and that file is replayed.
+/// The analysis options of the scene a recording was made with (its `RunStart`), so that a replay
+/// analyses it as the live run did; the defaults when the recording has no scene text.
+fn recorded_analysis_options(recording: &Path) -> Result<crate::analysis::AnalysisOptions, RunError> {
+    // A file that cannot be read is reported by the replay itself, with its hints.
+    let Some(start) = crate::record::replay::read_run_start(recording).ok().flatten() else {
+        return Ok(crate::analysis::AnalysisOptions::default());
+    };
+    let scene: Scene = toml::from_str(&start.scene_toml)
+        .map_err(|e| RunError::Config(format!("{}: the recorded scene does not parse: {e}", recording.display())))?;
+    Ok(scene.analysis)
+}
+
 pub fn replay(
     recording: &Path,
     out_dir: &Path,
@@ -440,7 +462,10 @@ pub fn replay(
     } else {
         (recording.to_path_buf(), None)
     };
-    let selection = OutputSelection { mcap: false, ..selection.clone() };
+    let mut selection = OutputSelection { mcap: false, ..selection.clone() };
+    if selection.analysis.is_some() {
+        selection.analysis = Some(recorded_analysis_options(&source)?);
+    }
     let stages = stages(&selection, out_dir)?;
     let report = crate::record::replay::replay(&source, stages, DEFAULT_CAPACITY).map_err(|(e, report)| {
         for f in report.faults() {

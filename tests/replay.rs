@@ -37,7 +37,13 @@ fn live_and_replayed_tables_are_byte_identical() {
     assert!(!replayed.join("run.mcap").exists(), "replay never rewrites the recording");
 
     let tables = parquet_files(&live.join("tables"));
-    assert!(tables.len() >= 5, "{tables:?}");
+    // The recorder's five tables and every analysis table (issue 5: live equals replay).
+    for spec in sonofrag::record::parquet::TABLES
+        .iter()
+        .chain(sonofrag::analysis::tables::TABLES.iter().filter(|s| s.name != "fragments_touching"))
+    {
+        assert!(tables.contains(&format!("{}.parquet", spec.name)), "{} missing from {tables:?}", spec.name);
+    }
     assert_eq!(parquet_files(&replayed.join("tables")), tables);
     for t in &tables {
         let a = std::fs::read(live.join("tables").join(t)).unwrap();

@@ -24,6 +24,22 @@ pub fn read_messages(path: &Path) -> Result<Vec<Message>, RecordError> {
     Ok(out)
 }
 
+/// The `RunStart` of a recording (its first message), if it has one; reads no further.
+pub fn read_run_start(path: &Path) -> Result<Option<crate::bus::RunStart>, RecordError> {
+    let buf = std::fs::read(path)?;
+    let stream = MessageStream::new_with_options(&buf, Options::IgnoreEndMagic.into())?;
+    for m in stream {
+        let m = m?;
+        if kind_of_topic(&m.channel.topic) == Some(crate::bus::MessageKind::RunStart) {
+            return match decode(&m.channel.topic, &m.data)? {
+                Message::RunStart(s) => Ok(Some((*s).clone())),
+                _ => Ok(None),
+            };
+        }
+    }
+    Ok(None)
+}
+
 /// The messages of the readable prefix of a possibly truncated recording: everything up to the
 /// first record that cannot be read.
 pub fn read_prefix(buf: &[u8]) -> Vec<Message> {

@@ -45,6 +45,9 @@ pub struct Scene {
     pub end: End,
     #[serde(default)]
     pub output: Output,
+    /// Options of the analysis stages (fragments, mass distribution, damage, energy, summary).
+    #[serde(default)]
+    pub analysis: crate::analysis::AnalysisOptions,
     /// The folder of the scene file, against which relative paths resolve.
     #[serde(skip)]
     pub base_dir: std::path::PathBuf,
@@ -362,8 +365,8 @@ pub struct Output {
     pub target_interval_steps: Option<u64>,
     /// Simulated time between target-plate samples \[s].
     pub target_interval_s: Option<f64>,
-    /// The recorders to run: any of `mcap`, `parquet`, `rerun` (default: all three). The
-    /// `impact` flags `--no-mcap`, `--no-parquet`, `--no-rerun` turn one off.
+    /// The recorders to run: any of `mcap`, `parquet`, `rerun`, `analysis` (default: all four).
+    /// The `impact` flags `--no-mcap`, `--no-parquet`, `--no-rerun`, `--no-analysis` turn one off.
     pub recorders: Vec<Recorder>,
     /// Whether to write the final particle state table (final_particles.csv).
     pub final_state: bool,
@@ -379,6 +382,9 @@ pub enum Recorder {
     Parquet,
     /// The Rerun viewer's recording: `run.rrd`.
     Rerun,
+    /// The analysis stages' tables (fragments, F(m) and the Åström fit, damage, energy, the run
+    /// summary), in `tables/` beside the recorder's.
+    Analysis,
 }
 
 /// Default cadences: energies every 100 steps, the plate every 10, a frame every 2 µs.
@@ -395,7 +401,7 @@ impl Default for Output {
             frame_interval_s: None,
             target_interval_steps: None,
             target_interval_s: None,
-            recorders: vec![Recorder::Mcap, Recorder::Parquet, Recorder::Rerun],
+            recorders: vec![Recorder::Mcap, Recorder::Parquet, Recorder::Rerun, Recorder::Analysis],
             final_state: true,
         }
     }
