@@ -6,6 +6,7 @@
 
 pub mod analysis;
 pub mod bus;
+pub mod calibrate;
 pub mod engine;
 pub mod record;
 pub mod run;

@@ -35,6 +35,32 @@ enum Command {
     },
     /// Check a scene and print every problem, without running it.
     Check { scene: PathBuf },
+    /// Run the paper's calibration checks (tension, wave speed, contact time) on specimens.
+    Calibrate {
+        /// Specimen folder of the 16 mm ball (wave speed, contact time).
+        #[arg(long)]
+        ball: Option<PathBuf>,
+        /// Specimen folder of the 16×8×8 mm bar (tension).
+        #[arg(long)]
+        bar: Option<PathBuf>,
+        /// Scene whose material, beam, contact, failure and integrator settings are used.
+        #[arg(long)]
+        scene: Option<PathBuf>,
+        /// JSON report.
+        #[arg(long)]
+        out: Option<PathBuf>,
+        #[arg(long, value_enum)]
+        only: Option<sonofrag::calibrate::Check>,
+        /// Strain rate of the tension test [1/s].
+        #[arg(long, default_value_t = sonofrag::calibrate::TensionOptions::default().strain_rate_per_s)]
+        strain_rate_per_s: f64,
+        /// Impact speed of the ball [m/s].
+        #[arg(long, default_value_t = sonofrag::calibrate::ImpactOptions::default().impact_velocity_m_per_s)]
+        impact_velocity_m_per_s: f64,
+        /// No progress bars.
+        #[arg(long)]
+        quiet: bool,
+    },
 }
 
 fn main() -> ExitCode {
@@ -93,6 +119,33 @@ fn main() -> ExitCode {
                 }
                 Err(e) => {
                     eprintln!("{}: {e}", scene.display());
+                    ExitCode::FAILURE
+                }
+            }
+        }
+        Command::Calibrate { ball, bar, scene, out, only, strain_rate_per_s, impact_velocity_m_per_s, quiet } => {
+            use sonofrag::calibrate::{CalibrateOptions, ImpactOptions, TensionOptions, calibrate};
+            let options = CalibrateOptions {
+                ball_dir: ball,
+                bar_dir: bar,
+                scene,
+                out: out.clone(),
+                only,
+                tension: TensionOptions { strain_rate_per_s, ..Default::default() },
+                impact: ImpactOptions { impact_velocity_m_per_s, ..Default::default() },
+                progress: !quiet,
+                command_line: std::env::args().collect(),
+            };
+            match calibrate(&options) {
+                Ok(report) => {
+                    print!("{}", report.table());
+                    if let Some(out) = out {
+                        println!("report in {}", out.display());
+                    }
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
                     ExitCode::FAILURE
                 }
             }
