@@ -77,7 +77,7 @@ fn tension_of_a_cubic_lattice_gives_the_analytic_modulus_poisson_ratio_and_failu
         "E = {:.6e} Pa (analytic {e_eff:.6e}), ν = {:.3e}, ε_f = {:.5}, σ_f = {:.4e} Pa, {} steps",
         m.youngs_modulus_pa, m.poisson_ratio, m.failure_strain, m.strength_pa, m.steps
     );
-    assert_eq!((m.axis, m.clamped_particles, m.mid_plane_beams), (0, 4 * 36, 36));
+    assert_eq!((m.axis_index, m.clamped_particles, m.mid_plane_beams), (0, 4 * 36, 36));
     // Starting from the uniform-strain velocity field, the lattice strains uniformly with no
     // inertial stress; what remains is Gear's start-up and the geometric non-linearity of the
     // beam law (the stress uses the reference area, the strain the reference length), both far

@@ -2,7 +2,7 @@
 //! against strain, displacement against position, height against arrival time).
 
 /// y ≈ intercept + slope·x, with the coefficient of determination r².
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Line {
     pub slope: f64,
     pub intercept: f64,

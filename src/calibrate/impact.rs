@@ -100,8 +100,12 @@ pub struct WaveMeasurement {
     /// Stations with height in this range enter the fit \[m].
     pub fit_heights_m: [f64; 2],
     /// Height against arrival time: the slope is the speed \[m/s].
+    #[serde(skip)]
     pub fit: Line,
     pub speed_m_per_s: f64,
+    pub fit_intercept_m: f64,
+    pub fit_r_squared: f64,
+    pub fit_stations: usize,
 }
 
 /// Detects the arrival of a velocity front at stations along z: a station's front arrives when the
@@ -175,6 +179,9 @@ impl FrontTracker {
             arrivals,
             fit_heights_m,
             speed_m_per_s: fit.slope,
+            fit_intercept_m: fit.intercept,
+            fit_r_squared: fit.r_squared,
+            fit_stations: fit.points,
             fit,
         })
     }

@@ -194,6 +194,11 @@ pub struct CalibrationReport {
     pub material: crate::scene::Material,
     pub failure: crate::scene::Failure,
     pub contact: crate::scene::Contact,
+    /// The plate of the impact checks (its kind is set to static there).
+    pub target: crate::scene::Target,
+    /// As the scene declares them; the tension check turns the plate off, the impact checks turn
+    /// beam failure off.
+    pub interactions: crate::scene::Interactions,
     pub tension: Option<TensionReport>,
     pub wave: Option<WaveReport>,
     pub contact_time: Option<ContactReport>,
@@ -359,6 +364,8 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
         material: base.material.clone(),
         failure: base.failure.clone(),
         contact: base.contact.clone(),
+        target: base.target.clone(),
+        interactions: base.interactions.clone(),
         tension,
         wave,
         contact_time,

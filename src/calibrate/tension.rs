@@ -110,8 +110,8 @@ pub struct TensionSample {
 /// What the tension test measured.
 #[derive(Clone, Debug, serde::Serialize)]
 pub struct TensionMeasurement {
-    /// 0, 1, 2 for x, y, z.
-    pub axis: usize,
+    /// The bar axis, the longest extent: 0, 1, 2 for x, y, z.
+    pub axis_index: usize,
     /// Centre-to-centre length along the axis \[m].
     pub length_m: f64,
     /// Cross-section of the middle section, sphere surfaces included \[m²].
@@ -120,9 +120,18 @@ pub struct TensionMeasurement {
     pub gauge_particles: usize,
     pub mid_plane_beams: usize,
     pub youngs_modulus_pa: f64,
+    /// Stress against strain over the window (slope E \[Pa]).
+    #[serde(skip)]
     pub modulus_fit: Line,
+    pub modulus_fit_intercept_pa: f64,
+    pub modulus_fit_r_squared: f64,
+    /// Samples in the window.
+    pub fit_samples: usize,
     pub poisson_ratio: f64,
+    /// Lateral against axial strain over the window (slope −ν).
+    #[serde(skip)]
     pub poisson_fit: Line,
+    pub poisson_fit_r_squared: f64,
     /// Axial strains over which E and ν were fitted.
     pub fit_strain_window: [f64; 2],
     pub failure_strain: f64,
@@ -310,7 +319,11 @@ pub fn run(
     let modulus_fit = line(window.iter().map(|s| (s.axial_strain, s.stress_pa))).ok_or_else(too_few)?;
     let poisson_fit = line(window.iter().map(|s| (s.axial_strain, s.lateral_strain))).ok_or_else(too_few)?;
     Ok(TensionMeasurement {
-        axis,
+        axis_index: axis,
+        modulus_fit_intercept_pa: modulus_fit.intercept,
+        modulus_fit_r_squared: modulus_fit.r_squared,
+        fit_samples: modulus_fit.points,
+        poisson_fit_r_squared: poisson_fit.r_squared,
         length_m,
         area_m2,
         clamped_particles,
