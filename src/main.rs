@@ -57,6 +57,9 @@ enum Command {
         /// Impact speed of the ball [m/s].
         #[arg(long, default_value_t = sonofrag::calibrate::ImpactOptions::default().impact_velocity_m_per_s)]
         impact_velocity_m_per_s: f64,
+        /// Wave-front arrival: |Δv_z| of a station ≥ this fraction of the impact speed.
+        #[arg(long, default_value_t = sonofrag::calibrate::ImpactOptions::default().threshold_fraction_of_impact_velocity)]
+        wave_threshold_fraction: f64,
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
@@ -123,7 +126,17 @@ fn main() -> ExitCode {
                 }
             }
         }
-        Command::Calibrate { ball, bar, scene, out, only, strain_rate_per_s, impact_velocity_m_per_s, quiet } => {
+        Command::Calibrate {
+            ball,
+            bar,
+            scene,
+            out,
+            only,
+            strain_rate_per_s,
+            impact_velocity_m_per_s,
+            wave_threshold_fraction,
+            quiet,
+        } => {
             use sonofrag::calibrate::{CalibrateOptions, ImpactOptions, TensionOptions, calibrate};
             let options = CalibrateOptions {
                 ball_dir: ball,
@@ -132,7 +145,11 @@ fn main() -> ExitCode {
                 out: out.clone(),
                 only,
                 tension: TensionOptions { strain_rate_per_s, ..Default::default() },
-                impact: ImpactOptions { impact_velocity_m_per_s, ..Default::default() },
+                impact: ImpactOptions {
+                    impact_velocity_m_per_s,
+                    threshold_fraction_of_impact_velocity: wave_threshold_fraction,
+                    ..Default::default()
+                },
                 progress: !quiet,
                 command_line: std::env::args().collect(),
             };

@@ -154,7 +154,7 @@ fn the_contact_time_of_one_sphere_on_the_plate_is_the_hertz_time() {
     let t_c = impact::hertz_contact_time_s(mass, r, e_star, v);
     let built = build(&scene).unwrap_or_else(|e| panic!("{e}"));
     let o = ImpactOptions { impact_velocity_m_per_s: v, max_time_s: 3.0 * t_c, ..Default::default() };
-    let m = impact::run(built, &o, &indicatif::ProgressBar::hidden()).unwrap();
+    let m = impact::run(built, &o, true, &indicatif::ProgressBar::hidden()).unwrap();
     let c = m.contact.unwrap();
     println!("contact time {:.6e} s, Hertz {t_c:.6e} s", c.contact_time_s);
     assert!(m.wave.is_none(), "one sphere gives no front fit");

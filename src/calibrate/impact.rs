@@ -227,6 +227,9 @@ pub struct ImpactOptions {
     pub fit_margin_m: f64,
     /// The arrival criterion, as a fraction of the impact velocity (see [`FrontTracker`]).
     pub threshold_fraction_of_impact_velocity: f64,
+    /// Further criteria whose fits are reported beside it, to show how the speed depends on the
+    /// criterion.
+    pub sensitivity_threshold_fractions: Vec<f64>,
     /// The contact is over once no plate force acted for this long \[s].
     pub release_time_s: f64,
     /// Longest run \[s].
@@ -241,6 +244,7 @@ impl Default for ImpactOptions {
             bin_height_m: 1.0e-3,
             fit_margin_m: 2.0e-3,
             threshold_fraction_of_impact_velocity: 0.01,
+            sensitivity_threshold_fractions: vec![0.001, 0.003, 0.03, 0.1],
             release_time_s: 5e-6,
             max_time_s: 150e-6,
         }
@@ -267,13 +271,15 @@ impl ImpactOptions {
                 "a finite number ≥ 0",
             ));
         }
-        let f = self.threshold_fraction_of_impact_velocity;
-        if !(f > 0.0 && f < 1.0) {
-            return Err(super::CalibrateError::invalid(
-                "impact.threshold_fraction_of_impact_velocity",
-                f,
-                "a number in (0, 1)",
-            ));
+        let named = std::iter::once((
+            "impact.threshold_fraction_of_impact_velocity",
+            self.threshold_fraction_of_impact_velocity,
+        ))
+        .chain(self.sensitivity_threshold_fractions.iter().map(|&f| ("impact.sensitivity_threshold_fractions", f)));
+        for (field, f) in named {
+            if !(f > 0.0 && f < 1.0) {
+                return Err(super::CalibrateError::invalid(field, f, "a number in (0, 1)"));
+            }
         }
         Ok(())
     }
@@ -286,6 +292,8 @@ pub struct ImpactMeasurement {
     pub contact: Option<ContactMeasurement>,
     /// `None` if fewer than three stations in the fit range saw the front.
     pub wave: Option<WaveMeasurement>,
+    /// The same fit under each of `sensitivity_threshold_fractions` (those that could be fitted).
+    pub wave_sensitivity: Vec<WaveMeasurement>,
     /// Height of the sample, lowest to highest sphere surface \[m].
     pub sample_height_m: f64,
     pub steps: u64,
@@ -293,11 +301,12 @@ pub struct ImpactMeasurement {
     pub wall_time_s: f64,
 }
 
-/// Runs a built impact scene (sample moving down onto a static plate) until the contact is over
-/// and every station saw the front, or `max_time_s`.
+/// Runs a built impact scene (sample moving down onto a static plate) until every station saw the
+/// front and, if `until_contact_ends`, the contact is over; or until `max_time_s`.
 pub fn run(
     built: crate::scene::BuiltScene,
     o: &ImpactOptions,
+    until_contact_ends: bool,
     bar: &indicatif::ProgressBar,
 ) -> Result<ImpactMeasurement, super::CalibrateError> {
     o.validate()?;
@@ -308,28 +317,35 @@ pub fn run(
     let top = (0..p.len()).map(|i| p.pos[i].z + p.radius[i]).fold(f64::NEG_INFINITY, f64::max);
     let sample_height_m = top - bottom;
     let stations = axis_stations(&sim, o.axis_radius_m, o.bin_height_m);
-    let threshold = o.threshold_fraction_of_impact_velocity * o.impact_velocity_m_per_s;
-    let mut front = FrontTracker::new(&sim, stations, threshold);
+    let v = o.impact_velocity_m_per_s;
+    let mut fronts: Vec<FrontTracker> = std::iter::once(o.threshold_fraction_of_impact_velocity)
+        .chain(o.sensitivity_threshold_fractions.iter().copied())
+        .map(|f| FrontTracker::new(&sim, stations.clone(), f * v))
+        .collect();
     let mut contact = ContactTracker::default();
     let dt = sim.physics.time_step_s;
     let max_steps = (o.max_time_s / dt).ceil() as u64;
     bar.set_length(max_steps);
     while sim.step < max_steps {
         sim.step().map_err(super::CalibrateError::NonFinite)?;
-        front.observe(&sim);
+        for f in &mut fronts {
+            f.observe(&sim);
+        }
         contact.observe(&sim);
         if sim.step % 200 == 0 {
             bar.set_position(sim.step);
             bar.set_message(format!("impact: t = {:.2} µs, plate force {:.3e} N", sim.time_s * 1e6, sim.plate.force_n));
         }
-        if contact.ended(sim.time_s, o.release_time_s) && front.all_arrived() {
+        let contact_done = !until_contact_ends || contact.ended(sim.time_s, o.release_time_s);
+        if contact_done && fronts.iter().all(FrontTracker::all_arrived) {
             break;
         }
     }
     let fit_heights_m = [o.fit_margin_m, sample_height_m - o.fit_margin_m];
     Ok(ImpactMeasurement {
         contact: contact.result(&sim),
-        wave: front.result(fit_heights_m),
+        wave: fronts[0].result(fit_heights_m),
+        wave_sensitivity: fronts[1..].iter().filter_map(|f| f.result(fit_heights_m)).collect(),
         sample_height_m,
         steps: sim.step,
         simulated_time_s: sim.time_s,

@@ -167,6 +167,8 @@ pub struct WaveReport {
     pub options: ImpactOptions,
     pub speed_m_per_s: Verdict,
     pub measurement: impact::WaveMeasurement,
+    /// The fit under the other arrival criteria of `options.sensitivity_threshold_fractions`.
+    pub sensitivity: Vec<impact::WaveMeasurement>,
 }
 
 #[derive(Clone, Debug, serde::Serialize)]
@@ -319,7 +321,7 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
             1.0 / ((1.0 - nu * nu) / YOUNGS_MODULUS_PA.value + (1.0 - t.poisson_ratio.powi(2)) / t.youngs_modulus_pa);
         let hertz = impact::hertz_contact_time_s(mass, radius, e_star, o.impact.impact_velocity_m_per_s);
         let bar = progress_bar(o.progress);
-        let m = impact::run(built, &o.impact, &bar)?;
+        let m = impact::run(built, &o.impact, wants(Check::Contact), &bar)?;
         bar.finish_and_clear();
         if wants(Check::Wave) {
             let w = m.wave.clone().ok_or_else(|| {
@@ -335,6 +337,7 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
                 options: o.impact.clone(),
                 speed_m_per_s: Verdict::new(w.speed_m_per_s, WAVE_SPEED_M_PER_S),
                 measurement: w,
+                sensitivity: m.wave_sensitivity.clone(),
             });
         }
         if wants(Check::Contact) {
@@ -427,6 +430,18 @@ impl CalibrationReport {
                 v.measured * scale,
                 format!("{:.4} ± {:.4}", v.target * scale, v.tolerance * scale),
                 if v.pass { "yes" } else { "NO" }
+            );
+        }
+        if let Some(w) = &self.wave {
+            let others: Vec<String> = w
+                .sensitivity
+                .iter()
+                .map(|m| format!("{:.2} m/s → {:.0} m/s", m.threshold_m_per_s, m.speed_m_per_s))
+                .collect();
+            s += &format!(
+                "(wave: arrival when |Δv_z| ≥ {:.2} m/s; other thresholds: {})\n",
+                w.measurement.threshold_m_per_s,
+                others.join(", ")
             );
         }
         if let Some(c) = &self.contact_time {
