@@ -115,7 +115,9 @@ fn the_front_in_a_beam_chain_travels_at_the_long_wave_speed() {
     b.loads.fixed.push(0);
     let mut sim = Simulation::new(b.physics, b.particles, b.beams, b.loads);
     let stations = (1..n).map(|k| (k as f64 * SPACING_M, vec![k as u32])).collect();
-    let mut front = impact::FrontTracker::new(&sim, stations, 0.01 * v0);
+    // The default criterion of the ball measurement: |Δv| ≥ 10⁻³ of the reference speed.
+    let fraction = ImpactOptions::default().threshold_fraction_of_impact_velocity;
+    let mut front = impact::FrontTracker::new(&sim, stations, fraction * v0);
     while !front.all_arrived() && sim.step < 20_000 {
         sim.step().unwrap();
         front.observe(&sim);
@@ -124,13 +126,15 @@ fn the_front_in_a_beam_chain_travels_at_the_long_wave_speed() {
     let mass = DENSITY * 4.0 / 3.0 * std::f64::consts::PI * (0.5 * SPACING_M).powi(3);
     let c = SPACING_M * (BEAM_E_PA * beam_area_m2() / SPACING_M / mass).sqrt();
     println!("front speed {:.2} m/s, long-wave c = {c:.2} m/s, r² = {:.6}", m.speed_m_per_s, m.fit.r_squared);
-    // The front of a discrete chain is an Airy-shaped head that widens as n^{1/3}; a fixed 1 %
-    // threshold meets it ahead of the long-wave arrival n·l0/c by a lead that grows with n, so
-    // the fitted speed is biased upwards. An independent integration of the same chain (numpy,
-    // unit masses and springs, velocity Verlet at Δt = 0.01/ω0, the same criterion and stations
-    // 20–140) gives 1.0244·c: that bias belongs to the method, and the engine must reproduce it.
-    // 0.99–1.035 c brackets it with 1 % either side.
-    assert!(m.speed_m_per_s >= c * 0.99 && m.speed_m_per_s <= c * 1.035, "speed {} m/s", m.speed_m_per_s);
+    // The front of a discrete chain is an Airy-shaped head that widens as n^{1/3}; a fixed
+    // threshold crosses it ahead of the long-wave arrival n·l0/c by a lead that grows with n, so
+    // the fitted speed is biased upwards, the more the lower the threshold. An independent
+    // integration of the same chain (numpy, unit masses and springs, velocity Verlet at
+    // Δt = 0.01/ω0, the same criterion and stations 20–140) gives 1.0373·c at 10⁻³ (1.0244·c at
+    // 10⁻²): that bias belongs to the method, and the engine must reproduce it. 1.02–1.055 c
+    // brackets it with about 1.5 % either side.
+    assert_eq!(fraction, 1e-3, "the bias quoted above is for the 10⁻³ criterion");
+    assert!(m.speed_m_per_s >= c * 1.02 && m.speed_m_per_s <= c * 1.055, "speed {} m/s", m.speed_m_per_s);
 }
 
 #[test]

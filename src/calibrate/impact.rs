@@ -225,7 +225,10 @@ pub struct ImpactOptions {
     /// Stations closer than this to the bottom or the top enter no fit \[m]: near the contact
     /// the front is still forming, near the top it meets the free surface.
     pub fit_margin_m: f64,
-    /// The arrival criterion, as a fraction of the impact velocity (see [`FrontTracker`]).
+    /// The arrival criterion, as a fraction of the impact velocity (see [`FrontTracker`]): 10⁻³,
+    /// the first motion. Larger thresholds cross a front whose amplitude still grows with the
+    /// contact force, and on the lattice stand-in 1 % straddles two fronts (docs/decisions.md,
+    /// "Calibration").
     pub threshold_fraction_of_impact_velocity: f64,
     /// Further criteria whose fits are reported beside it, to show how the speed depends on the
     /// criterion.
@@ -243,8 +246,8 @@ impl Default for ImpactOptions {
             axis_radius_m: 1.0e-3,
             bin_height_m: 1.0e-3,
             fit_margin_m: 2.0e-3,
-            threshold_fraction_of_impact_velocity: 0.01,
-            sensitivity_threshold_fractions: vec![0.001, 0.003, 0.03, 0.1],
+            threshold_fraction_of_impact_velocity: 0.001,
+            sensitivity_threshold_fractions: vec![0.003, 0.01, 0.03, 0.1],
             release_time_s: 5e-6,
             max_time_s: 150e-6,
         }
