@@ -88,6 +88,7 @@ fn tension_of_a_cubic_lattice_gives_the_analytic_modulus_poisson_ratio_and_failu
     // ε̇·20·Δt = 4e-5, i.e. 0.4 % of ε_th; 1 % leaves room for the Gear predicted state at
     // which the criterion is checked.
     assert!(m.failed);
+    assert!(m.broken_beams > 0 && m.broken_by_strain == m.broken_beams, "only stretching can break these beams");
     assert!((m.failure_strain / eps_th - 1.0).abs() < 0.01, "ε_f = {}", m.failure_strain);
     assert!((m.strength_pa / (e_eff * eps_th) - 1.0).abs() < 0.01, "σ_f = {:e}", m.strength_pa);
 }

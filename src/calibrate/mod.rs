@@ -432,6 +432,17 @@ impl CalibrationReport {
                 if v.pass { "yes" } else { "NO" }
             );
         }
+        if let Some(t) = &self.tension {
+            let m = &t.measurement;
+            s += &format!(
+                "(tension at {} 1/s: E fitted over strains {:.2e}–{:.2e}; {} beams broke, {} mainly by strain)\n",
+                t.options.strain_rate_per_s,
+                m.fit_strain_window[0],
+                m.fit_strain_window[1],
+                m.broken_beams,
+                m.broken_by_strain
+            );
+        }
         if let Some(w) = &self.wave {
             let others: Vec<String> = w
                 .sensitivity

@@ -27,6 +27,7 @@ use std::time::Instant;
 use crate::engine::beam;
 use crate::engine::math::{Vec3, rotation_matrix};
 use crate::engine::simulation::Simulation;
+use crate::engine::state::FailureMode;
 use crate::scene::BuiltScene;
 
 use super::CalibrateError;
@@ -139,6 +140,9 @@ pub struct TensionMeasurement {
     /// Whether the stress fell below `failure_drop_fraction` × peak (else `max_strain` ended it).
     pub failed: bool,
     pub broken_beams: usize,
+    /// Of those, the beams whose strain term of the criterion (model.md §3) was the larger; the
+    /// rest broke mainly by bending.
+    pub broken_by_strain: usize,
     pub steps: u64,
     pub simulated_time_s: f64,
     pub wall_time_s: f64,
@@ -281,10 +285,11 @@ pub fn run(
     let max_steps = (1.2 * o.max_strain / o.strain_rate_per_s / dt).ceil() as u64;
     bar.set_length(max_steps);
     let mut curve = vec![gauge.sample(&sim, 0)];
-    let (mut peak, mut broken, mut failed) = (0usize, 0usize, false);
+    let (mut peak, mut broken, mut by_strain, mut failed) = (0usize, 0usize, 0usize, false);
     while sim.step < max_steps {
         sim.step().map_err(CalibrateError::NonFinite)?;
         broken += sim.failures.len();
+        by_strain += sim.failures.iter().filter(|f| f.mode == FailureMode::Strain).count();
         if sim.step % o.sample_interval_steps != 0 {
             continue;
         }
@@ -338,6 +343,7 @@ pub fn run(
         strength_pa: top.stress_pa,
         failed,
         broken_beams: broken,
+        broken_by_strain: by_strain,
         steps: sim.step,
         simulated_time_s: sim.time_s,
         wall_time_s: wall.elapsed().as_secs_f64(),
