@@ -30,7 +30,7 @@ pub fn line(points: impl IntoIterator<Item = (f64, f64)> + Clone) -> Option<Line
         sxy += dx * dy;
         syy += dy * dy;
     }
-    if !(sxx > 0.0) {
+    if sxx.is_nan() || sxx <= 0.0 {
         return None;
     }
     let slope = sxy / sxx;

@@ -335,7 +335,7 @@ pub fn run(
             f.observe(&sim);
         }
         contact.observe(&sim);
-        if sim.step % 200 == 0 {
+        if sim.step.is_multiple_of(200) {
             bar.set_position(sim.step);
             bar.set_message(format!("impact: t = {:.2} µs, plate force {:.3e} N", sim.time_s * 1e6, sim.plate.force_n));
         }

@@ -225,7 +225,7 @@ pub fn run(
     let axis = (0..3).max_by(|&a, &b| extent[a].total_cmp(&extent[b]).then(b.cmp(&a))).unwrap_or(0);
     let lateral = [(axis + 1) % 3, (axis + 2) % 3];
     let length_m = extent[axis];
-    if !(length_m > 2.0 * o.clamp_thickness_m) {
+    if length_m.is_nan() || length_m <= 2.0 * o.clamp_thickness_m {
         return Err(CalibrateError::invalid(
             "tension.clamp_thickness_m",
             o.clamp_thickness_m,
@@ -290,7 +290,7 @@ pub fn run(
         sim.step().map_err(CalibrateError::NonFinite)?;
         broken += sim.failures.len();
         by_strain += sim.failures.iter().filter(|f| f.mode == FailureMode::Strain).count();
-        if sim.step % o.sample_interval_steps != 0 {
+        if !sim.step.is_multiple_of(o.sample_interval_steps) {
             continue;
         }
         let s = gauge.sample(&sim, broken);
