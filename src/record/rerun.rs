@@ -4,7 +4,7 @@
 //! | entity | archetype | from |
 //! |---|---|---|
 //! | `world/particles` | `Points3D`, radius = particle radius, coloured by fragment (model.md §8 "Fragments": components of the intact-beam graph, tracked by [`FragmentTracker`]); by speed when the scene has no beams | `Frame` |
-//! | `world/broken_beams` | `LineStrips3D`, one segment per broken beam between its ends' current positions, coloured by failure time (blue = early, red = late, over 0 … the frame's time): the seed's Fig. 7 view | `Frame`, `BeamFailed` |
+//! | `world/broken_beams/<n>` | `LineStrips3D`, the beams that broke since the previous frame, one segment each between its ends' positions at the first frame after the failure, logged once (so the file grows with the breaks, not with frames × breaks) and coloured by failure time (blue = early, red = late, over 0 … the scene's end time): the seed's Fig. 7 view | `Frame`, `BeamFailed` |
 //! | `world/plate` | `Boxes3D`, a slab under the plate surface, moved with the plate | `TargetState` |
 //! | `energy/<component>_j` | `Scalars`, every component of the balance (model.md §8) | `EnergySample` |
 //! | `counts/broken_beams`, `counts/fragments` | `Scalars` | `EnergySample`, `Frame` |
@@ -27,6 +27,9 @@ use crate::analysis::damage::AzimuthalCorrelation;
 use crate::analysis::fragments::FragmentTracker;
 use crate::bus::{Message, Stage, StageError, StageOutput, Topology};
 
+/// The colour scale of failure times when the recorded scene gives no end time \[s].
+const DEFAULT_COLOUR_TIME_SCALE_S: f64 = 100e-6;
+
 /// The Rerun recorder stage.
 pub struct RerunRecorder {
     path: PathBuf,
@@ -38,6 +41,11 @@ pub struct RerunRecorder {
     broken: Vec<([u32; 2], f64)>,
     /// Their midpoints at failure \[m] (for g(θ)).
     broken_mid_m: Vec<nalgebra::Vector3<f64>>,
+    /// How many of `broken` are already logged, and in how many batches.
+    broken_logged: usize,
+    broken_batches: u64,
+    /// Failure time that gets the last colour of the ramp \[s]: the scene's end time.
+    colour_time_scale_s: f64,
     /// Plate slab: centre x, y and half sizes \[m], from the first frame.
     plate_box: Option<([f32; 2], [f32; 3])>,
     last_plate_height_m: Option<f64>,
@@ -82,6 +90,9 @@ impl RerunRecorder {
             tracker: None,
             broken: Vec::new(),
             broken_mid_m: Vec::new(),
+            broken_logged: 0,
+            broken_batches: 0,
+            colour_time_scale_s: DEFAULT_COLOUR_TIME_SCALE_S,
             plate_box: None,
             last_plate_height_m: None,
             points: Vec::new(),
@@ -97,6 +108,14 @@ impl RerunRecorder {
         let rec = self.rec.as_ref().ok_or_else(|| RecordError::Format("rerun recorder already finished".into()))?;
         match msg {
             Message::RunStart(r) => {
+                // The colour scale of failure times is fixed for the run, so a beam keeps its
+                // colour from the frame it appears on: the scene's end time.
+                if let Ok(scene) = toml::from_str::<crate::scene::Scene>(&r.scene_toml) {
+                    let t = scene.end.time_s.unwrap_or(scene.end.max_time_s);
+                    if t.is_finite() && t > 0.0 {
+                        self.colour_time_scale_s = t;
+                    }
+                }
                 rec.log_static("run", &rerun::TextDocument::new(format!("{} ({})", r.scene_name, r.program_version)))?;
             }
             Message::Topology(t) => {
@@ -133,11 +152,19 @@ impl RerunRecorder {
                         .with_radii(radii)
                         .with_colors(self.colors.iter().copied()),
                 )?;
-                let t_max = f.time_s.max(f64::MIN_POSITIVE);
-                let strips = self.broken.iter().map(|(e, _)| [self.points[e[0] as usize], self.points[e[1] as usize]]);
-                let colors = self.broken.iter().map(|(_, t)| ramp(t / t_max));
-                let radius = topo.radius_m.iter().copied().fold(f64::INFINITY, f64::min) as f32 * 0.3;
-                rec.log("world/broken_beams", &LineStrips3D::new(strips).with_colors(colors).with_radii([radius]))?;
+                let new = &self.broken[self.broken_logged..];
+                if !new.is_empty() {
+                    let scale = self.colour_time_scale_s;
+                    let strips = new.iter().map(|(e, _)| [self.points[e[0] as usize], self.points[e[1] as usize]]);
+                    let colors = new.iter().map(|(_, t)| ramp(t / scale));
+                    let radius = topo.radius_m.iter().copied().fold(f64::INFINITY, f64::min) as f32 * 0.3;
+                    rec.log(
+                        format!("world/broken_beams/{:05}", self.broken_batches),
+                        &LineStrips3D::new(strips).with_colors(colors).with_radii([radius]),
+                    )?;
+                    self.broken_logged = self.broken.len();
+                    self.broken_batches += 1;
+                }
                 self.log_counts(rec)?;
                 if self.plate_box.is_none() {
                     self.plate_box = Some(plate_box(&f.position_m, &topo.radius_m));
