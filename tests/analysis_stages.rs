@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use sonofrag::analysis::fragments::{NO_PARENT, fragment_stats};
+use sonofrag::analysis::stages::damage::pool_damage_maps;
 use sonofrag::analysis::stages::fragments::{table_metadata, write_fragment_table};
 use sonofrag::analysis::stages::mass::{
     RunFragments, accumulate_fragment_masses, accumulate_fragment_tables, read_fragment_table,
@@ -212,8 +213,10 @@ fn more_fragments_at_200_than_at_100_and_145_m_per_s() {
     // (C08 §9: M_max falls and N_f rises above threshold). Strict inequalities on N_f are the
     // physical claim; the counts are printed (measured: 11, 13, 26 fragments).
     let mut n = Vec::new();
+    let mut maps = Vec::new();
     for v in [100.0, 145.0, 200.0] {
         let dir = out_dir(&format!("v{v}"));
+        maps.push(dir.join("damage_map.parquet"));
         let (broken, masses) = run(v, standard(&dir, &AnalysisOptions::default()).unwrap());
         let run = read_fragment_table(&dir.join("fragments.parquet")).unwrap();
         let total: f64 = masses.iter().sum();
@@ -223,6 +226,33 @@ fn more_fragments_at_200_than_at_100_and_145_m_per_s() {
     }
     assert!(n[2] > n[0], "N_f(200 m/s) = {} must exceed N_f(100 m/s) = {}", n[2], n[0]);
     assert!(n[2] > n[1], "N_f(200 m/s) = {} must exceed N_f(145 m/s) = {}", n[2], n[1]);
+
+    // The three runs share the specimen, so their damage maps share the bins and pool by
+    // summing counts (model.md §8: averaged over realizations). Every initially intact beam lies
+    // in some bin (the bins span the bounding sphere), and the pooled counts are the exact sums.
+    let beams = sonofrag::scene::build(&sonofrag::scene::Scene::from_toml(&scene(145.0), "beams").unwrap())
+        .unwrap()
+        .beams
+        .len() as u64;
+    let pooled = pool_damage_maps(&maps).unwrap();
+    let mut initial_sum = 0;
+    let mut broken_sum = 0;
+    for m in &maps {
+        let one = pool_damage_maps(std::slice::from_ref(m)).unwrap();
+        let initial: u64 = one.iter().map(|b| b.initial_beams).sum();
+        assert_eq!(initial, beams, "{}: every beam binned", m.display());
+        initial_sum += initial;
+        broken_sum += one.iter().map(|b| b.broken_beams).sum::<u64>();
+    }
+    assert_eq!(pooled.iter().map(|b| b.initial_beams).sum::<u64>(), initial_sum);
+    assert_eq!(pooled.iter().map(|b| b.broken_beams).sum::<u64>(), broken_sum);
+    assert!(pooled.iter().all(|b| b.initial_beams == 0 || (0.0..=1.0).contains(&b.damage())));
+    // A map with another bin layout is refused, with both files named.
+    let other = out_dir("v145-coarse");
+    let coarse = AnalysisOptions { damage_map_r_bins: 3, ..AnalysisOptions::default() };
+    run(145.0, standard(&other, &coarse).unwrap());
+    let e = pool_damage_maps(&[maps[0].clone(), other.join("damage_map.parquet")]).unwrap_err().to_string();
+    assert!(e.contains("another layout"), "{e}");
 }
 
 #[test]

@@ -179,6 +179,8 @@ pub const DAMAGE_MAP: TableSpec = TableSpec {
     name: "damage_map",
     row: "one axisymmetric (r, h) bin of broken / initial beams, initial configuration (model.md §8)",
     columns: &[
+        ("r_bin", U32, "1", "radial bin index, 0 at the impact axis (the same region in every realization)"),
+        ("h_bin", U32, "1", "height bin index, 0 at the specimen's lowest point"),
         ("r_lo_m", F64, "m", "lower distance from the impact axis"),
         ("r_hi_m", F64, "m", "upper distance"),
         ("h_lo_m", F64, "m", "lower height above the plate"),

@@ -228,14 +228,14 @@ impl DamageStage {
         let intact_end: Vec<bool> = beams.iter().map(|&b| !broken[b]).collect();
         let mut t = Table::create(&self.dir, &tables::DAMAGE_MAP)?;
         if !mids.is_empty() {
-            let r = |p: &Vector3<f64>| (p.x - reference.axis_xy_m[0]).hypot(p.y - reference.axis_xy_m[1]);
-            let r_max = mids.iter().map(r).fold(0.0, f64::max);
-            let h_min = mids.iter().map(|p| p.z - plate0).fold(f64::INFINITY, f64::min);
-            let h_max = mids.iter().map(|p| p.z - plate0).fold(f64::NEG_INFINITY, f64::max);
-            // Widen the ranges by a hair so the outermost midpoints fall inside the last bins.
-            let pad = 1e-9 * reference.radius_m;
+            // Bins fixed by the specimen's bounding sphere (radius R about its centre of mass):
+            // r in [0, R], h from the lowest surface point up 2R, which holds every midpoint. Bin
+            // (k, l) is then the same region of every realization of a specimen, however it was
+            // rotated, and realizations pool by summing counts ([`pool_damage_maps`]).
+            let radius = reference.radius_m;
+            let h_low = reference.lowest_m - plate0;
             let mut map =
-                DamageMap::new(r_max + pad, h_min - pad, h_max + pad, o.damage_map_r_bins, o.damage_map_h_bins)?;
+                DamageMap::new(radius, h_low, h_low + 2.0 * radius, o.damage_map_r_bins, o.damage_map_h_bins)?;
             map.add_realization(&mids, &intact_end, reference.axis_xy_m, plate0)?;
             let damage = map.damage();
             let (dr, dh) = (map.r_max_m / map.n_r as f64, (map.h_max_m - map.h_min_m) / map.n_h as f64);
@@ -243,6 +243,8 @@ impl DamageStage {
                 for k in 0..map.n_r {
                     let i = l * map.n_r + k;
                     t.push(&[
+                        Cell::U32(k as u32),
+                        Cell::U32(l as u32),
                         Cell::F64(k as f64 * dr),
                         Cell::F64((k + 1) as f64 * dr),
                         Cell::F64(map.h_min_m + l as f64 * dh),
@@ -294,3 +296,86 @@ impl DamageStage {
 }
 
 super::impl_stage!(DamageStage, "analysis-damage");
+
+/// One bin of damage maps pooled over realizations.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PooledDamageBin {
+    pub r_bin: u32,
+    pub h_bin: u32,
+    pub initial_beams: u64,
+    pub broken_beams: u64,
+}
+
+impl PooledDamageBin {
+    /// Broken over initial beams, summed over the realizations (NaN for an empty bin).
+    pub fn damage(&self) -> f64 {
+        if self.initial_beams == 0 { f64::NAN } else { self.broken_beams as f64 / self.initial_beams as f64 }
+    }
+}
+
+/// The damage map averaged over realizations (model.md §8): the `damage_map` tables of several
+/// runs of one parameter set, summed bin by bin. Bins are fixed by each run's specimen radius
+/// (see the stage), so realizations of one specimen share them; tables with a different bin
+/// layout are an error. In SQL the same is
+/// `SELECT r_bin, h_bin, sum(broken_beams) / sum(initial_beams) FROM 'sweep/*/tables/damage_map.parquet' GROUP BY ALL`.
+pub fn pool_damage_maps(paths: &[std::path::PathBuf]) -> Result<Vec<PooledDamageBin>> {
+    use arrow::array::{Array, UInt32Array, UInt64Array};
+    use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+    if paths.is_empty() {
+        bail!("pool_damage_maps: no tables");
+    }
+    let mut pooled: Vec<PooledDamageBin> = Vec::new();
+    for (run, path) in paths.iter().enumerate() {
+        let err = |e: &dyn std::fmt::Display| AnalysisError(format!("pool_damage_maps {}: {e}", path.display()));
+        let file = std::fs::File::open(path).map_err(|e| err(&e))?;
+        let mut bins = Vec::new();
+        for batch in
+            ParquetRecordBatchReaderBuilder::try_new(file).map_err(|e| err(&e))?.build().map_err(|e| err(&e))?
+        {
+            let batch = batch.map_err(|e| err(&e))?;
+            let col = |name: &str| batch.column_by_name(name).ok_or_else(|| err(&format!("no {name} column")));
+            let u32s = |name: &str| -> Result<UInt32Array> {
+                col(name)?
+                    .as_any()
+                    .downcast_ref::<UInt32Array>()
+                    .cloned()
+                    .ok_or_else(|| err(&format!("{name} is not uint32")))
+            };
+            let u64s = |name: &str| -> Result<UInt64Array> {
+                col(name)?
+                    .as_any()
+                    .downcast_ref::<UInt64Array>()
+                    .cloned()
+                    .ok_or_else(|| err(&format!("{name} is not uint64")))
+            };
+            let (r, h, i, b) = (u32s("r_bin")?, u32s("h_bin")?, u64s("initial_beams")?, u64s("broken_beams")?);
+            for k in 0..batch.num_rows() {
+                bins.push(PooledDamageBin {
+                    r_bin: r.value(k),
+                    h_bin: h.value(k),
+                    initial_beams: i.value(k),
+                    broken_beams: b.value(k),
+                });
+            }
+        }
+        if run == 0 {
+            pooled = bins;
+            continue;
+        }
+        if bins.len() != pooled.len() || bins.iter().zip(&pooled).any(|(a, p)| (a.r_bin, a.h_bin) != (p.r_bin, p.h_bin))
+        {
+            bail!(
+                "pool_damage_maps: {} has {} bins in another layout than {} ({} bins); pool runs of one set of analysis options",
+                path.display(),
+                bins.len(),
+                paths[0].display(),
+                pooled.len()
+            );
+        }
+        for (p, a) in pooled.iter_mut().zip(&bins) {
+            p.initial_beams += a.initial_beams;
+            p.broken_beams += a.broken_beams;
+        }
+    }
+    Ok(pooled)
+}
