@@ -77,3 +77,17 @@ fn a_scene_runs_a_specimen_file_with_its_beams() {
     assert!(e.names("particles.specimen"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn scene_analysis_options_are_checked_with_the_field() {
+    // The scene's [analysis] section reaches the analysis stages; a bad value is a scene error
+    // naming the field and the allowed range, and an unknown key is a parse error.
+    let bad = "[particles.lattice_ball]\n[analysis]\nmass_bins_per_decade = 0\n";
+    let scene = sonofrag::scene::Scene::from_toml(bad, "t").unwrap();
+    let e = sonofrag::scene::build(&scene).err().unwrap();
+    assert!(e.names("analysis.mass_bins_per_decade"), "{e}");
+    assert!(e.to_string().contains("1..=1000"), "{e}");
+    assert!(sonofrag::scene::Scene::from_toml("[particles.lattice_ball]\n[analysis]\nbins = 3\n", "t").is_err());
+    let good = "[particles.lattice_ball]\n[analysis]\nmass_bins_per_decade = 7\n";
+    assert_eq!(sonofrag::scene::Scene::from_toml(good, "t").unwrap().analysis.mass_bins_per_decade, 7);
+}

@@ -247,7 +247,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     if let Err(e) = scene.analysis.validate() {
         // The analysis reports "analysis.<field> = <value>: <what is allowed>".
         let e = match e.0.split_once(" = ").and_then(|(f, rest)| rest.split_once(": ").map(|(v, a)| (f, v, a))) {
-            Some((field, value, allowed)) => SceneError::new(field, value, allowed),
+            Some((field, value, allowed)) => SceneError::new(field, value, allowed.trim_start_matches("must be ")),
             None => SceneError::new("analysis", e.0.clone(), "valid analysis options"),
         };
         c.0.push(e);
