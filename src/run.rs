@@ -286,7 +286,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
     tap.start(&mut publisher, run_start, &mut sim);
     let end = &scene.end;
     let max_steps = (end.time_s.unwrap_or(end.max_time_s) / dt).round().max(1.0) as u64;
-    let bar = progress_bar(options.progress, max_steps);
+    let bar = crate::progress::step_bar(options.progress, max_steps, "");
     let loop_start = Instant::now();
     let mut last_break_s: Option<f64> = None;
     let mut broken = 0usize;
@@ -528,19 +528,6 @@ pub fn open_hints(files: &[PathBuf]) -> String {
         out.push('\n');
     }
     out
-}
-
-fn progress_bar(show: bool, steps: u64) -> indicatif::ProgressBar {
-    if !show {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(steps);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:24}] {pos}/{len} steps, eta {eta}: {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar
 }
 
 fn write_json(path: &Path, value: &impl serde::Serialize) -> std::io::Result<()> {

@@ -257,19 +257,6 @@ fn specimen_info(dir: &Path) -> Result<SpecimenInfo, CalibrateError> {
     })
 }
 
-fn progress_bar(show: bool) -> indicatif::ProgressBar {
-    if !show {
-        return indicatif::ProgressBar::hidden();
-    }
-    let bar = indicatif::ProgressBar::new(1);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{elapsed_precise} [{bar:40}] {pos}/{len} steps (eta {eta}) {msg}")
-            .expect("valid template")
-            .progress_chars("=> "),
-    );
-    bar
-}
-
 fn required<'a>(dir: &'a Option<PathBuf>, flag: &str, check: &str) -> Result<&'a Path, CalibrateError> {
     dir.as_deref()
         .ok_or_else(|| CalibrateError::invalid(flag, "(missing)", format!("a specimen folder for the {check} check")))
@@ -289,7 +276,7 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
         let built = crate::scene::build(&tension_scene(&base, dir)?).map_err(CalibrateError::Scene)?;
         let volume = bounding_volume_m3(&built.particles);
         let density = built.particles.total_mass() / volume;
-        let bar = progress_bar(o.progress);
+        let bar = crate::progress::step_bar(o.progress, 1, "");
         let m = tension::run(built, &o.tension, &bar)?;
         bar.finish_and_clear();
         let transit = m.length_m / (m.youngs_modulus_pa.max(f64::MIN_POSITIVE) / density).sqrt();
@@ -320,7 +307,7 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
         let e_star =
             1.0 / ((1.0 - nu * nu) / YOUNGS_MODULUS_PA.value + (1.0 - t.poisson_ratio.powi(2)) / t.youngs_modulus_pa);
         let hertz = impact::hertz_contact_time_s(mass, radius, e_star, o.impact.impact_velocity_m_per_s);
-        let bar = progress_bar(o.progress);
+        let bar = crate::progress::step_bar(o.progress, 1, "");
         let m = impact::run(built, &o.impact, wants(Check::Contact), &bar)?;
         bar.finish_and_clear();
         if wants(Check::Wave) {

@@ -17,7 +17,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use indicatif::{ProgressBar, ProgressStyle};
+use crate::progress::step_bar;
 use serde::{Deserialize, Serialize};
 
 use super::delaunay::delaunay;
@@ -327,22 +327,6 @@ pub struct Built {
     pub report: BuildReport,
 }
 
-fn bar(show: bool, what: &str) -> ProgressBar {
-    if !show {
-        return ProgressBar::hidden();
-    }
-    let b = ProgressBar::new(0);
-    b.set_style(
-        ProgressStyle::with_template(
-            "{prefix:>9} {elapsed_precise} [{bar:40}] {pos}/{len} steps ({per_sec}, eta {eta})",
-        )
-        .expect("valid template")
-        .progress_chars("=> "),
-    );
-    b.set_prefix(what.to_string());
-    b
-}
-
 /// Seeds of the random stages, derived from the one build seed (SplitMix64-style constants, so
 /// the streams differ).
 fn sub_seed(seed: u64, stage: u64) -> u64 {
@@ -375,7 +359,7 @@ pub fn build(recipe: &Recipe, seed: u64, progress: bool) -> Result<Built, Specim
         * hertz_collision_time_s(0.5 * m1, 0.5 * r1, recipe.packing_contact_modulus_pa, v_ref);
     let gas_steps = (recipe.gas_travel_over_spacing * spacing / (recipe.gas_speed_m_per_s * dt)).ceil() as u64;
     let t0 = Instant::now();
-    let (gas_bar, collapse_bar) = (bar(progress, "gas"), bar(progress, "collapse"));
+    let (gas_bar, collapse_bar) = (step_bar(progress, 0, "gas"), step_bar(progress, 0, "collapse"));
     let (packed, gc) = gas_and_collapse(
         &lattice.radius_m,
         &lattice.pos_m,
@@ -417,7 +401,7 @@ pub fn build(recipe: &Recipe, seed: u64, progress: bool) -> Result<Built, Specim
 
     // Step 5: the ramp of the beam stiffness while the field goes to zero.
     let t2 = Instant::now();
-    let ramp_bar = bar(progress, "ramp");
+    let ramp_bar = step_bar(progress, 0, "ramp");
     let (relaxed, ramp) = stiffness_ramp(
         &lattice.radius_m,
         &packed,
