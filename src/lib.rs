@@ -12,3 +12,4 @@ pub mod record;
 pub mod run;
 pub mod scene;
 pub mod specimen;
+pub mod sweep;

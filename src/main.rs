@@ -96,6 +96,24 @@ enum Command {
         #[command(flatten)]
         recorders: RecorderFlags,
     },
+    /// Run a parameter sweep (a sweep file: base scene, parameters, realizations) into OUT/runs/,
+    /// skipping finished runs, then aggregate over the realizations into OUT/aggregate/.
+    Sweep {
+        /// The sweep file (TOML).
+        file: PathBuf,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Realizations run at once; each gets threads/jobs worker threads.
+        #[arg(long, default_value_t = 1)]
+        jobs: usize,
+        /// Only aggregate the finished runs (no run is started).
+        #[arg(long)]
+        aggregate_only: bool,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Check a scene and print every problem, without running it.
     Check { scene: PathBuf },
     /// Build a specimen by the paper's recipe (model.md §7) and write it with its quality report.
@@ -243,6 +261,59 @@ fn main() -> ExitCode {
                     ExitCode::FAILURE
                 }
             }
+        }
+        Command::Sweep { file, out, jobs, aggregate_only, quiet } => {
+            let plan = match sonofrag::sweep::Plan::load(&file) {
+                Ok(p) => p,
+                Err(e) => {
+                    eprintln!("error: {}: {e}", file.display());
+                    return ExitCode::FAILURE;
+                }
+            };
+            let mut code = ExitCode::SUCCESS;
+            if !aggregate_only {
+                let interrupt = Arc::new(AtomicBool::new(false));
+                install_interrupt_handler(interrupt.clone());
+                let options =
+                    sonofrag::sweep::SweepOptions { jobs, threads: 0, progress: !quiet, interrupt: Some(interrupt) };
+                match sonofrag::sweep::run_sweep(&plan, &out, &options) {
+                    Ok(r) => {
+                        println!(
+                            "{}: {} points, {} runs: {} done now, {} already finished, {} failed, {} unfinished removed; {:.1} s",
+                            file.display(),
+                            plan.points.len(),
+                            r.total,
+                            r.ran,
+                            r.skipped,
+                            r.failed.len(),
+                            r.removed_temporaries,
+                            r.wall_time_s
+                        );
+                        for (dir, e) in &r.failed {
+                            eprintln!("error: {}: {e}", dir.display());
+                        }
+                        if r.interrupted {
+                            eprintln!("interrupted: run the same command again to finish the sweep");
+                            return ExitCode::from(130);
+                        }
+                        if !r.failed.is_empty() {
+                            code = ExitCode::FAILURE;
+                        }
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::FAILURE;
+                    }
+                }
+            }
+            match sonofrag::sweep::aggregate::aggregate(&plan, &out) {
+                Ok(files) => println!("aggregate: {} files, {}", files.len(), files[0].display()),
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    code = ExitCode::FAILURE;
+                }
+            }
+            code
         }
         Command::Check { scene } => {
             match sonofrag::scene::Scene::load(&scene).and_then(|s| sonofrag::scene::build(&s).map(|b| (s, b))) {

@@ -1,0 +1,586 @@
+//! Parameter sweeps: one base scene, a Cartesian grid of parameter values, several realizations
+//! per point (each with its own seed and specimen rotation), run locally in parallel, resumable,
+//! and aggregated over the realizations of each point.
+//!
+//! A sweep file (TOML, every key checked):
+//!
+//! ```toml
+//! base_scene = "reduced-145.toml"   # relative to the sweep file
+//! realizations = 4                  # per point, >= 1
+//! seed = 1                          # base seed of the whole sweep
+//!
+//! [set]                             # optional: merged into every point's scene (a partial scene)
+//! end.max_time_s = 30e-6
+//!
+//! [[parameter]]
+//! key = "particles.impact_velocity_m_per_s"   # a dotted scene key
+//! label = "v"                                 # optional short name in the point ids
+//! values = [100.0, 175.0, 250.0]              # or start/stop/count (linear, both ends included)
+//! ```
+//!
+//! Layout of an output folder (see docs/decisions.md "Sweeps"):
+//!
+//! ```text
+//! OUT/plan.json                       the resolved points and seeds (a restart must match it)
+//! OUT/runs/<point_id>/r<k>/           one finished run (run::run's folder, summary.json last)
+//! OUT/runs/<point_id>/r<k>.tmp/       a run in progress; removed and redone on restart
+//! OUT/aggregate/points.parquet        one row per point: parameters, mean/std/sem over runs
+//! OUT/aggregate/<point_id>/           F(m), Åström, Q3 over the point's runs, pooled damage map
+//! ```
+//!
+//! **Seeds.** Realization k of point p gets the scene seed
+//! `splitmix64(splitmix64(splitmix64(seed) ^ p) ^ k) >> 1` ([`realization_seed`]); the seed draws the
+//! beam thresholds and, for a specimen, the random rotation (model.md §7 step 9), so
+//! `particles.random_rotation` is set to `true` for specimen sources.
+
+pub mod aggregate;
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+
+use serde::{Deserialize, Serialize};
+
+use crate::scene::{Recorder, Scene};
+
+/// A sweep file.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SweepFile {
+    /// The base scene, relative to the sweep file.
+    pub base_scene: PathBuf,
+    /// Realizations per point (≥ 1).
+    pub realizations: usize,
+    /// Base seed of the sweep; every run's seed derives from it ([`realization_seed`]).
+    #[serde(default = "default_seed")]
+    pub seed: u64,
+    /// A partial scene merged into the base scene of every point (tables merge key by key,
+    /// other values replace), before the parameters are applied.
+    #[serde(default)]
+    pub set: toml::Table,
+    /// The swept parameters; the points are their Cartesian product (the first varies slowest).
+    #[serde(default, rename = "parameter")]
+    pub parameters: Vec<Parameter>,
+}
+
+fn default_seed() -> u64 {
+    1
+}
+
+/// One swept parameter: a dotted scene key and its values.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Parameter {
+    /// A dotted scene key, e.g. `particles.impact_velocity_m_per_s`, `target.period_s`.
+    pub key: String,
+    /// A short name used in the point ids (default: the initials of the key's last part).
+    pub label: Option<String>,
+    /// Explicit values.
+    pub values: Option<Vec<toml::Value>>,
+    /// Linear range: `count` values from `start` to `stop`, both included.
+    pub start: Option<f64>,
+    pub stop: Option<f64>,
+    pub count: Option<usize>,
+}
+
+/// A sweep error: what is wrong, naming the field, value and allowed range.
+#[derive(Debug)]
+pub struct SweepError(pub String);
+
+impl std::fmt::Display for SweepError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+impl std::error::Error for SweepError {}
+
+pub type Result<T> = std::result::Result<T, SweepError>;
+
+fn err<T>(msg: impl Into<String>) -> Result<T> {
+    Err(SweepError(msg.into()))
+}
+
+/// One point of the grid, resolved into a scene.
+#[derive(Clone, Debug)]
+pub struct Point {
+    pub index: usize,
+    /// Readable folder name, e.g. `p003_v145`.
+    pub id: String,
+    /// (key, value) of each parameter at this point, in sweep order.
+    pub values: Vec<(String, toml::Value)>,
+    /// The scene of the point (seed and rotation still those of the base; see [`Plan::scene`]).
+    pub scene: Scene,
+    /// The scene's TOML tree (recorded in each run's RunStart).
+    pub scene_tree: toml::Table,
+}
+
+/// A resolved sweep: every point checked, ready to run.
+#[derive(Clone, Debug)]
+pub struct Plan {
+    pub file: SweepFile,
+    pub points: Vec<Point>,
+    /// Whether the base scene uses a specimen (then each realization is randomly rotated).
+    pub specimen: bool,
+}
+
+/// SplitMix64 (Steele, Lea, Flood 2014): a bijective 64-bit mixer.
+pub fn splitmix64(x: u64) -> u64 {
+    let mut z = x.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The scene seed of realization `realization` of point `point` in a sweep of seed `seed`:
+/// `splitmix64(splitmix64(splitmix64(seed) ^ point) ^ realization) >> 1`, 63 bits so that the
+/// seed is a TOML integer in the scene each run records.
+pub fn realization_seed(seed: u64, point: usize, realization: usize) -> u64 {
+    splitmix64(splitmix64(splitmix64(seed) ^ point as u64) ^ realization as u64) >> 1
+}
+
+impl SweepFile {
+    pub fn load(path: &Path) -> Result<Self> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| SweepError(format!("{}: expected a readable sweep file ({e})", path.display())))?;
+        Self::from_toml(&text, &path.display().to_string())
+    }
+
+    pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
+        toml::from_str(text).map_err(|e| SweepError(format!("{origin}: not a valid sweep file:\n{e}")))
+    }
+}
+
+impl Parameter {
+    /// The values of the parameter, checked.
+    pub fn resolved_values(&self, n: usize) -> Result<Vec<toml::Value>> {
+        let name = format!("parameter[{n}] ({})", self.key);
+        match (&self.values, self.start, self.stop, self.count) {
+            (Some(v), None, None, None) => {
+                if v.is_empty() {
+                    return err(format!("{name}.values = []: expected at least one value"));
+                }
+                Ok(v.clone())
+            }
+            (None, Some(a), Some(b), Some(c)) => {
+                if !(a.is_finite() && b.is_finite()) {
+                    return err(format!("{name}.start/stop = {a}/{b}: expected finite numbers"));
+                }
+                if c == 0 || (c == 1 && a != b) {
+                    return err(format!("{name}.count = {c}: expected >= 2 (or 1 with start = stop)"));
+                }
+                Ok((0..c)
+                    .map(|i| {
+                        let x = if c == 1 { a } else { a + (b - a) * i as f64 / (c - 1) as f64 };
+                        toml::Value::Float(if i + 1 == c { b } else { x })
+                    })
+                    .collect())
+            }
+            _ => err(format!("{name}: expected either values = [...] or all of start, stop, count")),
+        }
+    }
+
+    /// The short name of the parameter in point ids.
+    pub fn label(&self) -> String {
+        match &self.label {
+            Some(l) => sanitize(l),
+            None => {
+                let last = self.key.rsplit('.').next().unwrap_or(&self.key);
+                last.split('_').filter_map(|w| w.chars().next()).collect()
+            }
+        }
+    }
+}
+
+fn sanitize(s: &str) -> String {
+    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '.' { c } else { '-' }).collect()
+}
+
+/// A value as it appears in a point id: numbers compactly (`145`, `5e-5`, `0.25`).
+fn value_label(v: &toml::Value) -> String {
+    match v {
+        toml::Value::Integer(i) => i.to_string(),
+        toml::Value::Float(x) => {
+            if *x == x.round() && x.abs() < 1e6 {
+                format!("{}", *x as i64)
+            } else if x.abs() >= 1e-3 && x.abs() < 1e6 {
+                format!("{x}")
+            } else {
+                format!("{x:e}")
+            }
+        }
+        toml::Value::String(s) => sanitize(s),
+        toml::Value::Boolean(b) => b.to_string(),
+        other => sanitize(&other.to_string()),
+    }
+}
+
+/// Sets a dotted key in a TOML tree, creating the tables on the way. Fails when a part of the
+/// path is a value that is not a table.
+pub fn set_dotted(tree: &mut toml::Table, key: &str, value: toml::Value) -> std::result::Result<(), String> {
+    let parts: Vec<&str> = key.split('.').collect();
+    if parts.iter().any(|p| p.is_empty()) {
+        return Err(format!("key {key:?}: expected a dotted scene key such as particles.impact_velocity_m_per_s"));
+    }
+    let mut t = tree;
+    for p in &parts[..parts.len() - 1] {
+        let entry = t.entry(p.to_string()).or_insert_with(|| toml::Value::Table(toml::Table::new()));
+        t = match entry {
+            toml::Value::Table(t) => t,
+            _ => return Err(format!("key {key:?}: {p} is a value, not a table of the scene")),
+        };
+    }
+    t.insert(parts[parts.len() - 1].to_string(), value);
+    Ok(())
+}
+
+/// Merges `over` into `base`: tables key by key, everything else replaced.
+pub fn merge(base: &mut toml::Table, over: &toml::Table) {
+    for (k, v) in over {
+        match (base.get_mut(k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(o)) => merge(b, o),
+            _ => {
+                base.insert(k.clone(), v.clone());
+            }
+        }
+    }
+}
+
+impl Plan {
+    /// Reads a sweep file and its base scene, and resolves and checks every point. Every problem
+    /// of every point is reported at once, before anything runs.
+    pub fn load(sweep_path: &Path) -> Result<Self> {
+        let file = SweepFile::load(sweep_path)?;
+        let dir = sweep_path.parent().map(Path::to_path_buf).unwrap_or_default();
+        Self::resolve(file, &dir)
+    }
+
+    /// Resolves a parsed sweep file whose relative paths start at `dir`.
+    pub fn resolve(file: SweepFile, dir: &Path) -> Result<Self> {
+        if file.realizations == 0 {
+            return err("realizations = 0: expected at least 1");
+        }
+        let base_path = dir.join(&file.base_scene);
+        let base_text = std::fs::read_to_string(&base_path).map_err(|e| {
+            SweepError(format!("base_scene = {}: expected a readable scene file ({e})", base_path.display()))
+        })?;
+        let mut base: toml::Table = toml::from_str(&base_text)
+            .map_err(|e| SweepError(format!("base_scene = {}: not valid TOML:\n{e}", base_path.display())))?;
+        merge(&mut base, &file.set);
+        let base_dir = base_path.parent().map(Path::to_path_buf).unwrap_or_default();
+        let mut problems = Vec::new();
+        let mut axes = Vec::new();
+        for (n, p) in file.parameters.iter().enumerate() {
+            match p.resolved_values(n) {
+                Ok(v) => axes.push(v),
+                Err(e) => problems.push(e.0),
+            }
+        }
+        if !problems.is_empty() {
+            return err(problems.join("\n"));
+        }
+        let specimen = base.get("particles").and_then(|p| p.get("specimen")).is_some();
+        let total: usize = axes.iter().map(Vec::len).product();
+        let width = (total.saturating_sub(1)).to_string().len().max(3);
+        let mut points = Vec::with_capacity(total);
+        for index in 0..total {
+            // Mixed-radix digits, the last parameter varying fastest.
+            let mut rest = index;
+            let mut digits = vec![0; axes.len()];
+            for a in (0..axes.len()).rev() {
+                digits[a] = rest % axes[a].len();
+                rest /= axes[a].len();
+            }
+            let mut tree = base.clone();
+            let mut values = Vec::new();
+            let mut id = format!("p{index:0width$}");
+            let mut point_problems = Vec::new();
+            for (a, p) in file.parameters.iter().enumerate() {
+                let v = axes[a][digits[a]].clone();
+                if let Err(e) = set_dotted(&mut tree, &p.key, v.clone()) {
+                    point_problems.push(format!("parameter {}: {e}", p.key));
+                }
+                id.push('_');
+                id.push_str(&p.label());
+                id.push_str(&value_label(&v));
+                values.push((p.key.clone(), v));
+            }
+            let at = || values.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ");
+            if !point_problems.is_empty() {
+                problems.push(format!("point {id} ({}): {}", at(), point_problems.join("; ")));
+                continue;
+            }
+            let origin = format!("point {id} ({})", at());
+            let text = toml::to_string(&tree).map_err(|e| SweepError(format!("{origin}: scene → TOML: {e}")))?;
+            match Scene::from_toml(&text, &origin) {
+                Ok(mut scene) => {
+                    scene.base_dir = base_dir.clone();
+                    if let Err(e) = crate::scene::validate(&scene) {
+                        problems.push(format!("{origin}: {e}"));
+                    } else if !scene.output.records(Recorder::Analysis) {
+                        problems.push(format!(
+                            "{origin}: output.recorders = {:?}: expected a list with \"analysis\" (the sweep \
+                             aggregates the analysis tables)",
+                            scene.output.recorders
+                        ));
+                    } else {
+                        points.push(Point { index, id, values, scene, scene_tree: tree });
+                    }
+                }
+                Err(e) => problems.push(e.to_string()),
+            }
+        }
+        if !problems.is_empty() {
+            return err(format!("{} problem(s) in the sweep:\n{}", problems.len(), problems.join("\n")));
+        }
+        let plan = Plan { file, points, specimen };
+        let mut seen = std::collections::BTreeSet::new();
+        for p in &plan.points {
+            for k in 0..plan.file.realizations {
+                if !seen.insert(plan.seed(p.index, k)) {
+                    return err(format!("seed = {}: two runs draw the same seed; choose another", plan.file.seed));
+                }
+            }
+        }
+        Ok(plan)
+    }
+
+    pub fn seed(&self, point: usize, realization: usize) -> u64 {
+        realization_seed(self.file.seed, point, realization)
+    }
+
+    /// The scene of one realization: the point's scene with its seed, rotated for a specimen.
+    pub fn scene(&self, point: &Point, realization: usize) -> (Scene, String) {
+        let mut scene = point.scene.clone();
+        scene.seed = self.seed(point.index, realization);
+        scene.name = format!("{}/{}/r{realization}", point.scene.name, point.id);
+        let mut tree = point.scene_tree.clone();
+        tree.insert("seed".into(), toml::Value::Integer(scene.seed as i64));
+        tree.insert("name".into(), toml::Value::String(scene.name.clone()));
+        if self.specimen {
+            scene.particles.random_rotation = true;
+            let _ = set_dotted(&mut tree, "particles.random_rotation", toml::Value::Boolean(true));
+        }
+        let text = toml::to_string(&tree).unwrap_or_default();
+        (scene, text)
+    }
+
+    /// The number of runs.
+    pub fn total_runs(&self) -> usize {
+        self.points.len() * self.file.realizations
+    }
+
+    /// The JSON of `plan.json`: points, values and seeds.
+    pub fn to_json(&self) -> serde_json::Value {
+        let points: Vec<serde_json::Value> = self
+            .points
+            .iter()
+            .map(|p| {
+                let values: serde_json::Map<String, serde_json::Value> = p
+                    .values
+                    .iter()
+                    .map(|(k, v)| (k.clone(), serde_json::to_value(v).unwrap_or(serde_json::Value::Null)))
+                    .collect();
+                let seeds: Vec<u64> = (0..self.file.realizations).map(|k| self.seed(p.index, k)).collect();
+                serde_json::json!({"index": p.index, "id": p.id, "values": values, "seeds": seeds})
+            })
+            .collect();
+        serde_json::json!({
+            "seed_formula": "splitmix64(splitmix64(splitmix64(seed) ^ point_index) ^ realization_index) >> 1",
+            "seed": self.file.seed,
+            "realizations": self.file.realizations,
+            "random_rotation": self.specimen,
+            "points": points,
+        })
+    }
+}
+
+/// The folder of a finished run.
+pub fn run_dir(out: &Path, point: &Point, realization: usize) -> PathBuf {
+    out.join("runs").join(&point.id).join(format!("r{realization}"))
+}
+
+/// The temporary folder of a run in progress.
+pub fn tmp_dir(out: &Path, point: &Point, realization: usize) -> PathBuf {
+    out.join("runs").join(&point.id).join(format!("r{realization}.tmp"))
+}
+
+/// Whether a run folder holds a finished run (renamed from its temporary, summary.json present).
+pub fn is_finished(dir: &Path) -> bool {
+    dir.join("summary.json").is_file()
+}
+
+/// Options of [`run_sweep`].
+#[derive(Clone, Debug, Default)]
+pub struct SweepOptions {
+    /// Realizations run at once (0: 1).
+    pub jobs: usize,
+    /// Total worker threads shared by the jobs (0: rayon's current pool size).
+    pub threads: usize,
+    /// Show the overall progress bar.
+    pub progress: bool,
+    /// Set to stop after the runs in progress (each ends gracefully; it is redone on restart).
+    pub interrupt: Option<Arc<AtomicBool>>,
+}
+
+/// What [`run_sweep`] did.
+#[derive(Clone, Debug, Default)]
+pub struct SweepReport {
+    pub total: usize,
+    /// Finished runs found on start and skipped.
+    pub skipped: usize,
+    /// Runs done now.
+    pub ran: usize,
+    /// Unfinished temporaries removed.
+    pub removed_temporaries: usize,
+    /// Runs that failed: (run folder, reason). They are redone on restart.
+    pub failed: Vec<(PathBuf, String)>,
+    pub interrupted: bool,
+    pub wall_time_s: f64,
+}
+
+/// Runs every unfinished realization of a plan into `out` (see the module docs for the layout).
+pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<SweepReport> {
+    let io = |p: &Path, e: std::io::Error| SweepError(format!("{}: {e}", p.display()));
+    std::fs::create_dir_all(out.join("runs")).map_err(|e| io(out, e))?;
+    let plan_json = serde_json::to_string_pretty(&plan.to_json()).expect("plan JSON");
+    let plan_path = out.join("plan.json");
+    match std::fs::read_to_string(&plan_path) {
+        Ok(old) if old != plan_json => {
+            return err(format!(
+                "{}: the output folder holds another sweep (its plan.json differs: other points, seeds or \
+                 realizations); expected the same sweep file or a fresh --out",
+                out.display()
+            ));
+        }
+        Ok(_) => {}
+        Err(_) => std::fs::write(&plan_path, &plan_json).map_err(|e| io(&plan_path, e))?,
+    }
+    let start = std::time::Instant::now();
+    let mut report = SweepReport { total: plan.total_runs(), ..Default::default() };
+    let mut pending = Vec::new();
+    for p in &plan.points {
+        for k in 0..plan.file.realizations {
+            let tmp = tmp_dir(out, p, k);
+            if tmp.exists() {
+                std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
+                report.removed_temporaries += 1;
+            }
+            if is_finished(&run_dir(out, p, k)) {
+                report.skipped += 1;
+            } else {
+                pending.push((p, k));
+            }
+        }
+    }
+    let jobs = options.jobs.max(1).min(pending.len().max(1));
+    let threads = if options.threads == 0 { rayon::current_num_threads() } else { options.threads };
+    let per_job = (threads / jobs).max(1);
+    let bar = if options.progress {
+        indicatif::ProgressBar::new(report.total as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{elapsed_precise} [{bar:40}] {pos}/{len} runs, ETA {eta_precise} {msg}",
+        )
+        .expect("template")
+        .progress_chars("=> "),
+    );
+    bar.set_position(report.skipped as u64);
+    bar.reset_eta();
+    let next = AtomicUsize::new(0);
+    let results: Mutex<Vec<(PathBuf, std::result::Result<(), String>)>> = Mutex::new(Vec::new());
+    let interrupted = AtomicBool::new(false);
+    std::thread::scope(|s| {
+        for _ in 0..jobs {
+            s.spawn(|| {
+                let pool = match rayon::ThreadPoolBuilder::new().num_threads(per_job).build() {
+                    Ok(p) => p,
+                    Err(e) => {
+                        results.lock().unwrap().push((out.to_path_buf(), Err(format!("thread pool: {e}"))));
+                        return;
+                    }
+                };
+                loop {
+                    if options.interrupt.as_ref().is_some_and(|f| f.load(Ordering::Relaxed)) {
+                        interrupted.store(true, Ordering::Relaxed);
+                        return;
+                    }
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(&(point, k)) = pending.get(i) else { return };
+                    let r = pool.install(|| run_one(plan, point, k, out, options.interrupt.clone()));
+                    if matches!(&r, Err(e) if e == INTERRUPTED) {
+                        interrupted.store(true, Ordering::Relaxed);
+                    }
+                    bar.inc(1);
+                    bar.set_message(format!("{}/r{k}", point.id));
+                    results.lock().unwrap().push((run_dir(out, point, k), r));
+                }
+            });
+        }
+    });
+    bar.finish_and_clear();
+    for (dir, r) in results.into_inner().unwrap() {
+        match r {
+            Ok(()) => report.ran += 1,
+            Err(e) if e == INTERRUPTED => {}
+            Err(e) => report.failed.push((dir, e)),
+        }
+    }
+    report.failed.sort_by(|a, b| a.0.cmp(&b.0));
+    report.interrupted = interrupted.load(Ordering::Relaxed);
+    report.wall_time_s = start.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+const INTERRUPTED: &str = "interrupted";
+
+/// Runs one realization into its temporary folder, and renames it to its final name once
+/// complete. The summary's file list is rewritten to the final paths before the rename.
+fn run_one(
+    plan: &Plan,
+    point: &Point,
+    k: usize,
+    out: &Path,
+    interrupt: Option<Arc<AtomicBool>>,
+) -> std::result::Result<(), String> {
+    let (scene, text) = plan.scene(point, k);
+    let tmp = tmp_dir(out, point, k);
+    let dir = run_dir(out, point, k);
+    if dir.exists() {
+        // An unfinished final folder cannot arise from this code; keep whatever is there.
+        return Err(format!("{} exists without summary.json; move it away", dir.display()));
+    }
+    let options = crate::run::RunOptions {
+        out_dir: Some(tmp.clone()),
+        progress: false,
+        outputs: None,
+        scene_toml: Some(text),
+        interrupt,
+    };
+    let summary = crate::run::run(&scene, &options).map_err(|e| e.to_string())?;
+    if summary.end_reason == crate::run::EndReason::Interrupted {
+        return Err(INTERRUPTED.into());
+    }
+    if !summary.stage_faults.is_empty() {
+        return Err(format!("stage faults: {}", summary.stage_faults.join("; ")));
+    }
+    let mut json = serde_json::to_value(&summary).map_err(|e| e.to_string())?;
+    let files: Vec<PathBuf> =
+        summary.files.iter().map(|f| f.strip_prefix(&tmp).map(|r| dir.join(r)).unwrap_or(f.clone())).collect();
+    json["files"] = serde_json::to_value(files).map_err(|e| e.to_string())?;
+    let summary_path = tmp.join("summary.json");
+    let w = tmp.join("summary.json.tmp");
+    std::fs::write(&w, serde_json::to_string_pretty(&json).expect("summary JSON")).map_err(|e| e.to_string())?;
+    std::fs::rename(&w, &summary_path).map_err(|e| e.to_string())?;
+    std::fs::rename(&tmp, &dir).map_err(|e| format!("{} → {}: {e}", tmp.display(), dir.display()))?;
+    Ok(())
+}
+
+/// The finished run folders of a point, in realization order.
+pub fn finished_runs(plan: &Plan, out: &Path, point: &Point) -> Vec<PathBuf> {
+    (0..plan.file.realizations).map(|k| run_dir(out, point, k)).filter(|d| is_finished(d)).collect()
+}
