@@ -1,0 +1,214 @@
+//! `sonofrag sweep`: the point grid and its overrides, the per-realization seeds, the errors of a
+//! bad parameter, resuming after an interruption, and the aggregation over realizations.
+//! Runs use the reduced specimen (specimens/reduced-6mm) for 3 µs, without .mcap or .rrd.
+
+use std::path::{Path, PathBuf};
+
+use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use sonofrag::sweep::aggregate::{aggregate, schema_document};
+use sonofrag::sweep::{Plan, SweepOptions, realization_seed, run_dir, run_sweep, tmp_dir};
+
+const BASE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/reduced-145.toml");
+
+fn temp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("sonofrag-sweep-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Writes a sweep file into `dir` with the given parameter entries and realizations.
+fn sweep_file(dir: &Path, realizations: usize, parameters: &str) -> PathBuf {
+    let text = format!(
+        "base_scene = {BASE:?}\nrealizations = {realizations}\nseed = 7\n\n[set]\nend.time_s = 3e-6\n\
+         output.recorders = [\"parquet\", \"analysis\"]\noutput.final_state = false\n\n{parameters}"
+    );
+    let path = dir.join("sweep.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const VELOCITY: &str =
+    "[[parameter]]\nkey = \"particles.impact_velocity_m_per_s\"\nlabel = \"v\"\nvalues = [100.0, 200.0]\n";
+
+fn column(path: &Path, name: &str) -> Vec<f64> {
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let mut out = Vec::new();
+    for batch in b.build().unwrap() {
+        let batch = batch.unwrap();
+        let c = batch.column_by_name(name).unwrap_or_else(|| panic!("{}: no {name}", path.display()));
+        if let Some(f) = c.as_any().downcast_ref::<Float64Array>() {
+            out.extend(f.values().iter().copied());
+        } else {
+            out.extend(c.as_any().downcast_ref::<UInt64Array>().unwrap().values().iter().map(|&u| u as f64));
+        }
+    }
+    out
+}
+
+#[test]
+fn grid_overrides_and_seeds() {
+    let dir = temp("grid");
+    let params = format!(
+        "{VELOCITY}\n[[parameter]]\nkey = \"target.period_s\"\nstart = 10e-6\nstop = 30e-6\ncount = 3\n\n\
+         [[parameter]]\nkey = \"failure.weibull_shape\"\nvalues = [3.0]\n"
+    );
+    let path = sweep_file(&dir, 3, &params);
+    let plan = Plan::load(&path).unwrap();
+    assert_eq!(plan.points.len(), 2 * 3, "Cartesian product of 2 × 3 × 1 values");
+    let ids: Vec<&str> = plan.points.iter().map(|p| p.id.as_str()).collect();
+    assert_eq!(ids[0], "p000_v100_ps1e-5_ws3");
+    assert_eq!(ids[5], "p005_v200_ps3e-5_ws3");
+    // The last parameter varies fastest; the values reach the parsed scene.
+    for (n, p) in plan.points.iter().enumerate() {
+        assert_eq!(p.scene.particles.impact_velocity_m_per_s, [100.0, 200.0][n / 3]);
+        let period = [10e-6, 20e-6, 30e-6][n % 3];
+        assert!((p.scene.target.period_s - period).abs() < 1e-18, "{} {}", p.scene.target.period_s, period);
+        assert_eq!(p.scene.failure.weibull_shape, 3.0);
+        // [set] is merged in; the rest of the base scene is kept.
+        assert_eq!(p.scene.end.time_s, Some(3e-6));
+        assert_eq!(p.scene.end.quiet_time_s, 10e-6);
+        assert_eq!(p.scene.name, "reduced-6mm-145");
+    }
+    assert!(plan.specimen);
+    // Seeds: the documented formula, distinct over the whole sweep, the same on every load.
+    let again = Plan::load(&path).unwrap();
+    let mut seeds = Vec::new();
+    for p in &plan.points {
+        for k in 0..3 {
+            let (scene, text) = plan.scene(p, k);
+            assert_eq!(scene.seed, realization_seed(7, p.index, k));
+            assert_eq!(scene.seed, again.scene(&again.points[p.index], k).0.seed);
+            assert!(scene.particles.random_rotation, "a specimen source is rotated per realization");
+            // The recorded scene text parses back to the same seed and rotation.
+            let back = sonofrag::scene::Scene::from_toml(&text, "recorded").unwrap();
+            assert_eq!((back.seed, back.particles.random_rotation), (scene.seed, true));
+            seeds.push(scene.seed);
+        }
+    }
+    seeds.sort();
+    seeds.dedup();
+    assert_eq!(seeds.len(), 18, "every realization has its own seed");
+    assert_ne!(realization_seed(8, 0, 0), realization_seed(7, 0, 0), "the sweep seed enters");
+}
+
+#[test]
+fn bad_parameters_name_the_field() {
+    let dir = temp("bad");
+    let unknown = sweep_file(&dir, 1, "[[parameter]]\nkey = \"particles.impact_speed\"\nvalues = [100.0]\n");
+    let e = Plan::load(&unknown).unwrap_err().to_string();
+    assert!(e.contains("impact_speed") && e.contains("p000"), "{e}");
+    // A value out of range: every bad point is reported, each naming field, value and range.
+    let range = sweep_file(&dir, 1, "[[parameter]]\nkey = \"failure.weibull_shape\"\nvalues = [-1.0, 3.0, -2.0]\n");
+    let e = Plan::load(&range).unwrap_err().to_string();
+    assert!(e.starts_with("2 problem(s)"), "{e}");
+    assert!(e.contains("failure.weibull_shape = -1") && e.contains("failure.weibull_shape = -2"), "{e}");
+    assert!(e.contains("expected"), "the allowed range is stated: {e}");
+    // A value of the wrong type.
+    let ty = sweep_file(&dir, 1, "[[parameter]]\nkey = \"failure.weibull_shape\"\nvalues = [\"three\"]\n");
+    let e = Plan::load(&ty).unwrap_err().to_string();
+    assert!(e.contains("failure.weibull_shape") && e.contains("three"), "{e}");
+    // Both forms at once, or neither.
+    let both = sweep_file(&dir, 1, "[[parameter]]\nkey = \"target.period_s\"\nvalues = [1e-6]\nstart = 1e-6\n");
+    let e = Plan::load(&both).unwrap_err().to_string();
+    assert!(e.contains("target.period_s") && e.contains("start, stop, count"), "{e}");
+    let zero = sweep_file(&dir, 0, VELOCITY);
+    assert!(Plan::load(&zero).unwrap_err().to_string().contains("realizations = 0"));
+}
+
+#[test]
+fn resume_skips_finished_and_redoes_interrupted() {
+    let dir = temp("resume");
+    let plan = Plan::load(&sweep_file(&dir, 2, VELOCITY)).unwrap();
+    let out = dir.join("out");
+    let options = SweepOptions { jobs: 2, threads: 2, progress: false, interrupt: None };
+    let first = run_sweep(&plan, &out, &options).unwrap();
+    assert_eq!((first.total, first.ran, first.skipped), (4, 4, 0));
+    assert!(first.failed.is_empty(), "{:?}", first.failed);
+    let mtime = |d: &Path| std::fs::metadata(d.join("summary.json")).unwrap().modified().unwrap();
+    let done = run_dir(&out, &plan.points[0], 0);
+    let before = mtime(&done);
+    // An interrupted run: its folder is still the temporary, without summary.json.
+    let victim = run_dir(&out, &plan.points[1], 1);
+    let broken_before = column(&victim.join("tables/analysis_summary.parquet"), "broken_beams");
+    let tmp = tmp_dir(&out, &plan.points[1], 1);
+    std::fs::rename(&victim, &tmp).unwrap();
+    std::fs::remove_file(tmp.join("summary.json")).unwrap();
+    let second = run_sweep(&plan, &out, &options).unwrap();
+    assert_eq!((second.ran, second.skipped, second.removed_temporaries), (1, 3, 1), "{second:?}");
+    assert_eq!(mtime(&done), before, "a finished run is not redone");
+    assert!(!tmp.exists() && victim.join("summary.json").is_file());
+    // The redone run reproduces the interrupted one (its seed is fixed by the plan).
+    assert_eq!(column(&victim.join("tables/analysis_summary.parquet"), "broken_beams"), broken_before);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(victim.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["seed"].as_u64(), Some(plan.seed(1, 1)));
+    assert!(
+        summary["files"].as_array().unwrap().iter().all(|f| !f.as_str().unwrap().contains(".tmp/")),
+        "summary.json names the final paths"
+    );
+    // A third call has nothing left to do; a different sweep into the same folder is refused.
+    let third = run_sweep(&plan, &out, &options).unwrap();
+    assert_eq!((third.ran, third.skipped), (0, 4));
+    let other = Plan::load(&sweep_file(&dir, 3, VELOCITY)).unwrap();
+    assert!(run_sweep(&other, &out, &options).unwrap_err().to_string().contains("another sweep"));
+}
+
+#[test]
+fn aggregate_means_match_runs_and_job_count() {
+    let dir = temp("aggregate");
+    let plan = Plan::load(&sweep_file(&dir, 2, VELOCITY)).unwrap();
+    let out = dir.join("out");
+    run_sweep(&plan, &out, &SweepOptions { jobs: 2, threads: 2, ..Default::default() }).unwrap();
+    let files = aggregate(&plan, &out).unwrap();
+    let points = out.join("aggregate/points.parquet");
+    assert_eq!(files[0], points);
+    let ids: Vec<String> = {
+        let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(&points).unwrap()).unwrap();
+        let batch = b.build().unwrap().next().unwrap().unwrap();
+        let c = batch.column_by_name("point_id").unwrap().as_any().downcast_ref::<StringArray>().unwrap().clone();
+        (0..c.len()).map(|i| c.value(i).to_string()).collect()
+    };
+    assert_eq!(ids, ["p000_v100", "p001_v200"]);
+    assert_eq!(column(&points, "particles.impact_velocity_m_per_s"), [100.0, 200.0]);
+    assert_eq!(column(&points, "realizations"), [2.0, 2.0]);
+    for metric in ["fragments", "m_max", "broken_beams", "dissipated_j"] {
+        let means = column(&points, &format!("{metric}_mean"));
+        let stds = column(&points, &format!("{metric}_std"));
+        for (n, p) in plan.points.iter().enumerate() {
+            let v: Vec<f64> = (0..2)
+                .map(|k| column(&run_dir(&out, p, k).join("tables/analysis_summary.parquet"), metric)[0])
+                .collect();
+            let mean = (v[0] + v[1]) / 2.0;
+            // Two values: sample std = |a − b|/√2. Both are sums of two doubles: 1e-12 relative.
+            let std = (v[0] - v[1]).abs() / 2f64.sqrt();
+            assert!((means[n] - mean).abs() <= 1e-12 * mean.abs().max(1e-300), "{metric} {n}: {} vs {mean}", means[n]);
+            assert!((stds[n] - std).abs() <= 1e-12 * mean.abs().max(1e-300), "{metric} {n}: {} vs {std}", stds[n]);
+        }
+    }
+    // Per point: F(m) over both realizations, and the pooled damage map sums the runs' maps.
+    let p0 = &plan.points[0];
+    let agg = out.join("aggregate").join(&p0.id);
+    assert!(agg.join("mass_distribution.parquet").is_file() && agg.join("astrom_fit.parquet").is_file());
+    let pooled = column(&agg.join("damage_map_pooled.parquet"), "initial_beams");
+    let r0 = column(&run_dir(&out, p0, 0).join("tables/damage_map.parquet"), "initial_beams");
+    let r1 = column(&run_dir(&out, p0, 1).join("tables/damage_map.parquet"), "initial_beams");
+    let sum: Vec<f64> = r0.iter().zip(&r1).map(|(a, b)| a + b).collect();
+    assert_eq!(pooled, sum);
+    // One job with two threads gives the same table as two jobs with one thread each.
+    let out1 = dir.join("out1");
+    run_sweep(&plan, &out1, &SweepOptions { jobs: 1, threads: 2, ..Default::default() }).unwrap();
+    aggregate(&plan, &out1).unwrap();
+    assert_eq!(std::fs::read(&points).unwrap(), std::fs::read(out1.join("aggregate/points.parquet")).unwrap());
+}
+
+#[test]
+fn schema_file_matches_the_code() {
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/schemas/sweep_tables.json");
+    if std::env::var_os("SONOFRAG_WRITE_SCHEMAS").is_some() {
+        std::fs::write(path, serde_json::to_string_pretty(&schema_document()).unwrap() + "\n").unwrap();
+    }
+    let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    assert_eq!(file, schema_document(), "regenerate schemas/sweep_tables.json from sweep::aggregate::schema_document");
+}
