@@ -307,7 +307,12 @@ fn main() -> ExitCode {
                 }
             }
             match sonofrag::sweep::aggregate::aggregate(&plan, &out) {
-                Ok(files) => println!("aggregate: {} files, {}", files.len(), files[0].display()),
+                Ok(a) => {
+                    println!("aggregate: {} files, {}", a.files.len(), a.files[0].display());
+                    for l in &a.lines {
+                        println!("  {l}");
+                    }
+                }
                 Err(e) => {
                     eprintln!("error: {e}");
                     code = ExitCode::FAILURE;

@@ -161,7 +161,7 @@ fn aggregate_means_match_runs_and_job_count() {
     let plan = Plan::load(&sweep_file(&dir, 2, VELOCITY)).unwrap();
     let out = dir.join("out");
     run_sweep(&plan, &out, &SweepOptions { jobs: 2, threads: 2, ..Default::default() }).unwrap();
-    let files = aggregate(&plan, &out).unwrap();
+    let files = aggregate(&plan, &out).unwrap().files;
     let points = out.join("aggregate/points.parquet");
     assert_eq!(files[0], points);
     let ids: Vec<String> = {

@@ -137,13 +137,25 @@ pub fn stats(values: &[f64]) -> (f64, f64, f64) {
     (mean, std, std / n.sqrt())
 }
 
-/// Writes `OUT/aggregate/` from the finished runs of a plan; returns the files written.
-pub fn aggregate(plan: &Plan, out: &Path) -> Result<Vec<PathBuf>> {
+/// What [`aggregate`] wrote.
+#[derive(Clone, Debug, Default)]
+pub struct AggregateReport {
+    /// `points.parquet` first, then the per-point tables.
+    pub files: Vec<PathBuf>,
+    /// One line per point: runs, N_f, m_max and broken beams as mean ± standard error.
+    pub lines: Vec<String>,
+}
+
+/// Writes `OUT/aggregate/` from the finished runs of a plan.
+pub fn aggregate(plan: &Plan, out: &Path) -> Result<AggregateReport> {
     let rec = |x: crate::record::RecordError| SweepError(format!("aggregate: {x}"));
     let dir = out.join("aggregate");
     std::fs::create_dir_all(&dir).map_err(|x| SweepError(format!("{}: {x}", dir.display())))?;
     let spec = points_spec(plan);
     let mut files = Vec::new();
+    let mut lines = Vec::new();
+    let metrics = summary_metrics();
+    let at = |name: &str| metrics.iter().position(|c| c.0 == name);
     let mut table = Table::create(&dir, &spec).map_err(rec)?;
     for point in &plan.points {
         let runs = finished_runs(plan, out, point);
@@ -158,11 +170,23 @@ pub fn aggregate(plan: &Plan, out: &Path) -> Result<Vec<PathBuf>> {
                 _ => Cell::Str(Some(text.as_str())),
             });
         }
-        for m in 0..summary_metrics().len() {
+        let mut all = Vec::with_capacity(metrics.len());
+        for m in 0..metrics.len() {
             let column: Vec<f64> = rows.iter().map(|r| r[m]).collect();
             let (mean, std, sem) = stats(&column);
             cells.extend([Cell::F64(mean), Cell::F64(std), Cell::F64(sem)]);
+            all.push((mean, sem));
         }
+        let show = |name: &str| at(name).map_or("?".to_string(), |m| format!("{:.4} ± {:.4}", all[m].0, all[m].1));
+        lines.push(format!(
+            "{}: {} runs, fragments {}, m_max {}, m_second {}, broken beams {}",
+            point.id,
+            runs.len(),
+            show("fragments"),
+            show("m_max"),
+            show("m_second"),
+            show("broken_beams")
+        ));
         table.push(&cells).map_err(rec)?;
         if runs.is_empty() {
             continue;
@@ -191,7 +215,7 @@ pub fn aggregate(plan: &Plan, out: &Path) -> Result<Vec<PathBuf>> {
         files.push(t.close().map_err(rec)?);
     }
     files.insert(0, table.close().map_err(rec)?);
-    Ok(files)
+    Ok(AggregateReport { files, lines })
 }
 
 /// The JSON document of `schemas/sweep_tables.json` (tests/sweep.rs checks the file against it).
