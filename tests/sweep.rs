@@ -212,3 +212,49 @@ fn schema_file_matches_the_code() {
     let file: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     assert_eq!(file, schema_document(), "regenerate schemas/sweep_tables.json from sweep::aggregate::schema_document");
 }
+
+/// The command end to end: SIGINT during a sweep stops it (exit 130) with the finished runs
+/// kept; the same command again finishes it, running only what was not finished.
+#[test]
+fn cli_interrupt_then_resume_runs_nothing_twice() {
+    use std::process::{Command, Stdio};
+    use std::time::{Duration, Instant};
+    let dir = temp("cli");
+    let file = sweep_file(&dir, 3, "[[parameter]]\nkey = \"particles.impact_velocity_m_per_s\"\nvalues = [150.0]\n");
+    let out = dir.join("out");
+    let sweep = || {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_sonofrag"));
+        c.args(["--threads".as_ref(), "1".as_ref(), "sweep".as_ref(), file.as_os_str()]).args([
+            "--out".as_ref(),
+            out.as_os_str(),
+            "--quiet".as_ref(),
+        ]);
+        c
+    };
+    let plan = Plan::load(&file).unwrap();
+    let p = &plan.points[0];
+    let mut child = sweep().stdout(Stdio::piped()).stderr(Stdio::piped()).spawn().unwrap();
+    let t0 = Instant::now();
+    while !run_dir(&out, p, 0).join("summary.json").is_file() {
+        assert!(t0.elapsed() < Duration::from_secs(60), "no finished run after 60 s");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let pid = nix::unistd::Pid::from_raw(child.id() as i32);
+    nix::sys::signal::kill(pid, nix::sys::signal::Signal::SIGINT).unwrap();
+    let status = child.wait().unwrap();
+    assert_eq!(status.code(), Some(130), "an interrupted sweep exits with 130");
+    let finished: Vec<usize> = (0..3).filter(|&k| run_dir(&out, p, k).join("summary.json").is_file()).collect();
+    assert!(finished.len() < 3, "the interrupt came before the end");
+    let mtime = |k: usize| std::fs::metadata(run_dir(&out, p, k).join("summary.json")).unwrap().modified().unwrap();
+    let before: Vec<_> = finished.iter().map(|&k| mtime(k)).collect();
+    let again = sweep().output().unwrap();
+    let stdout = String::from_utf8_lossy(&again.stdout);
+    assert!(again.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&again.stderr));
+    let expect = format!("{} done now, {} already finished", 3 - finished.len(), finished.len());
+    assert!(stdout.contains(&expect), "expected {expect:?} in {stdout}");
+    for (&k, t) in finished.iter().zip(&before) {
+        assert_eq!(mtime(k), *t, "run r{k} finished before the interrupt and was not redone");
+    }
+    assert!((0..3).all(|k| run_dir(&out, p, k).join("summary.json").is_file() && !tmp_dir(&out, p, k).exists()));
+    assert!(out.join("aggregate/points.parquet").is_file());
+}
