@@ -313,11 +313,14 @@ impl Plan {
             }
             let origin = format!("point {id} ({})", at());
             let text = toml::to_string(&tree).map_err(|e| SweepError(format!("{origin}: scene → TOML: {e}")))?;
-            match Scene::from_toml(&text, &origin) {
+            // The TOML parser's own message: the generated text's line and byte mean nothing to the
+            // user, the point and its parameter values (in `origin`) do.
+            match toml::from_str::<Scene>(&text) {
                 Ok(mut scene) => {
                     scene.base_dir = base_dir.clone();
                     if let Err(e) = crate::scene::validate(&scene) {
-                        problems.push(format!("{origin}: {e}"));
+                        let list: Vec<String> = e.0.iter().map(ToString::to_string).collect();
+                        problems.push(format!("{origin}: {}", list.join("; ")));
                     } else if !scene.output.records(Recorder::Analysis) {
                         problems.push(format!(
                             "{origin}: output.recorders = {:?}: expected a list with \"analysis\" (the sweep \
@@ -328,7 +331,7 @@ impl Plan {
                         points.push(Point { index, id, values, scene, scene_tree: tree });
                     }
                 }
-                Err(e) => problems.push(e.to_string()),
+                Err(e) => problems.push(format!("{origin}: {}", e.message())),
             }
         }
         if !problems.is_empty() {
