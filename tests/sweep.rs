@@ -9,13 +9,12 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use sonofrag::sweep::aggregate::{aggregate, schema_document};
 use sonofrag::sweep::{Plan, SweepOptions, realization_seed, run_dir, run_sweep, tmp_dir};
 
+mod cli;
+
 const BASE: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/reduced-145.toml");
 
 fn temp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("sonofrag-sweep-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    cli::out_dir(&format!("sweep-{name}"))
 }
 
 /// Writes a sweep file into `dir` with the given parameter entries and realizations.
@@ -223,7 +222,7 @@ fn cli_interrupt_then_resume_runs_nothing_twice() {
     let file = sweep_file(&dir, 3, "[[parameter]]\nkey = \"particles.impact_velocity_m_per_s\"\nvalues = [150.0]\n");
     let out = dir.join("out");
     let sweep = || {
-        let mut c = Command::new(env!("CARGO_BIN_EXE_sonofrag"));
+        let mut c = Command::new(cli::bin());
         c.args(["--threads".as_ref(), "1".as_ref(), "sweep".as_ref(), file.as_os_str()]).args([
             "--out".as_ref(),
             out.as_os_str(),
