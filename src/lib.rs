@@ -13,3 +13,4 @@ pub mod record;
 pub mod run;
 pub mod scene;
 pub mod specimen;
+pub mod sweep;
