@@ -449,7 +449,7 @@ impl Output {
 impl Scene {
     /// Parses a scene from TOML text. `origin` names the file in error messages.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, SceneErrors> {
-        toml::from_str(text).map_err(|e| SceneErrors::single(SceneError::parse(origin, &e)))
+        toml::from_str(text).map_err(|e| SceneErrors::single(SceneError::parse(origin, text, &e)))
     }
 
     /// Reads and parses a scene file.

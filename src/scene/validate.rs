@@ -15,13 +15,56 @@ impl SceneError {
         Self { field: field.into(), value: value.into(), allowed: allowed.into() }
     }
 
-    /// A TOML syntax or type error, with the line and column the parser reports.
-    pub fn parse(origin: &str, e: &toml::de::Error) -> Self {
-        let message = e.message().to_string();
-        let location = e.span().map(|s| format!(" at byte {}", s.start)).unwrap_or_default();
-        // toml's Display carries the line, column and a caret excerpt.
+    /// A TOML syntax or type error, with the line and column of `text` it points at; an unknown
+    /// key also gets the nearest known key as a suggestion.
+    pub fn parse(origin: &str, text: &str, e: &toml::de::Error) -> Self {
+        let mut message = e.message().to_string();
+        if let Some(hint) = nearest_known_key(&message) {
+            message.push_str(&format!("; did you mean `{hint}`?"));
+        }
+        let location = e
+            .span()
+            .map(|s| {
+                let before = &text[..s.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.rsplit('\n').next().map_or(0, |l| l.chars().count()) + 1;
+                format!(" line {line}, column {column}")
+            })
+            .unwrap_or_default();
+        // toml's Display carries a caret excerpt.
         Self::new(format!("{origin}{location}"), message, format!("valid scene TOML:\n{e}"))
     }
+}
+
+/// For serde's "unknown field `x`, expected one of `a`, `b`, …": the known key closest to `x` by
+/// edit distance, when it is close enough to be a likely typo (at most half of `x`'s length).
+fn nearest_known_key(message: &str) -> Option<String> {
+    let rest = message.strip_prefix("unknown field `")?;
+    let (unknown, rest) = rest.split_once('`')?;
+    let known = rest.split_once("expected one of ")?.1;
+    known
+        .split(", ")
+        .map(|k| k.trim_matches('`'))
+        .map(|k| (edit_distance(unknown, k), k))
+        .min()
+        .filter(|(d, _)| *d <= unknown.chars().count().div_ceil(2))
+        .map(|(_, k)| k.to_string())
+}
+
+/// Levenshtein distance over characters.
+fn edit_distance(a: &str, b: &str) -> usize {
+    let b: Vec<char> = b.chars().collect();
+    let mut row: Vec<usize> = (0..=b.len()).collect();
+    for (i, ca) in a.chars().enumerate() {
+        let mut diagonal = row[0];
+        row[0] = i + 1;
+        for (j, &cb) in b.iter().enumerate() {
+            let next = (diagonal + (ca != cb) as usize).min(row[j] + 1).min(row[j + 1] + 1);
+            diagonal = row[j + 1];
+            row[j + 1] = next;
+        }
+    }
+    row[b.len()]
 }
 
 impl std::fmt::Display for SceneError {
@@ -253,4 +296,28 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         c.0.push(e);
     }
     if c.0.is_empty() { Ok(()) } else { Err(SceneErrors(c.0)) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn edit_distance_of_known_pairs() {
+        assert_eq!(edit_distance("kitten", "sitting"), 3);
+        assert_eq!(edit_distance("", "abc"), 3);
+        assert_eq!(edit_distance("gap_m", "gap_m"), 0);
+    }
+
+    #[test]
+    fn unknown_key_suggests_the_nearest_and_names_the_line() {
+        let text = "[particles]\nspecimen = \"x\"\nimpact_speed_m_per_s = 3.0\n";
+        let e = crate::scene::Scene::from_toml(text, "s.toml").err().unwrap();
+        let s = e.to_string();
+        assert!(s.contains("did you mean `impact_velocity_m_per_s`?"), "{s}");
+        assert!(s.contains("s.toml line 3, column 1"), "{s}");
+        // Nothing close: no suggestion rather than a wild one.
+        let e = crate::scene::Scene::from_toml("[particles]\nzzzzzzzzzzzz = 1\n", "s.toml").err().unwrap();
+        assert!(!e.to_string().contains("did you mean"), "{e}");
+    }
 }
