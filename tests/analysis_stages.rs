@@ -20,9 +20,7 @@ use sonofrag::analysis::stages::mass::{
 use sonofrag::analysis::tables::{self, TABLES};
 use sonofrag::analysis::{AnalysisOptions, standard};
 use sonofrag::bus::message::PROGRAM_VERSION;
-use sonofrag::bus::runner::DEFAULT_CAPACITY;
 use sonofrag::bus::{Message, Publisher, RunStart, SimulationTap, Stage};
-use sonofrag::engine::simulation::Simulation;
 use sonofrag::record::mcap::{McapOptions, McapRecorder};
 use sonofrag::record::replay;
 
@@ -68,34 +66,10 @@ fn out_dir(name: &str) -> PathBuf {
 /// Runs the scene at `v` for [`STEPS`] steps through a publisher with `stages`; returns the
 /// number of broken beams and the particle masses.
 fn run(v: f64, stages: Vec<Box<dyn Stage>>) -> (u64, Vec<f64>) {
-    let text = scene(v);
-    let scene = sonofrag::scene::Scene::from_toml(&text, "analysis test").unwrap();
-    let b = sonofrag::scene::build(&scene).unwrap();
-    let dt = b.physics.time_step_s;
-    let mut sim = Simulation::new(b.physics, b.particles, b.beams, b.loads);
-    let masses = sim.particles.mass.clone();
-    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY).unwrap();
     let tap = SimulationTap { frame_interval_steps: 100, energy_interval_steps: 10, target_interval_steps: 10 };
-    let run_start = RunStart {
-        scene_name: scene.name.clone(),
-        scene_toml: text.clone(),
-        seeds: BTreeMap::from([("scene".to_string(), scene.seed)]),
-        specimen_hash: None,
-        program_version: PROGRAM_VERSION.into(),
-        time_step_s: dt,
-    };
-    tap.start(&mut publisher, run_start, &mut sim);
-    let mut broken = 0u64;
-    while sim.step < STEPS {
-        sim.step().unwrap();
-        broken += tap.after_step(&mut publisher, &mut sim) as u64;
-    }
-    tap.last(&mut publisher, &mut sim);
-    let end = publisher.run_end("time_reached", sim.step, sim.time_s, broken);
-    publisher.publish(Message::RunEnd(Arc::new(end)));
-    let report = publisher.finish();
+    let (sim, broken, report) = common::drive(&scene(v), stages, tap, STEPS);
     assert!(report.is_ok(), "{:?}", report.faults());
-    (broken, masses)
+    (broken, sim.particles.mass.clone())
 }
 
 fn parquet_files(dir: &Path) -> Vec<String> {

@@ -1,16 +1,14 @@
 //! The pipeline end to end: a tiny real simulation → bus → MCAP + Parquet → replay, the
 //! backpressure and fault-isolation guarantees of the bus, and the external Python readers.
 
-use std::collections::BTreeMap;
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
-use sonofrag::bus::message::PROGRAM_VERSION;
-use sonofrag::bus::runner::DEFAULT_CAPACITY;
-use sonofrag::bus::{Message, MessageKind, Publisher, RunStart, SimulationTap, Stage, StageError, StageOutput};
-use sonofrag::engine::simulation::Simulation;
+use sonofrag::bus::{Message, MessageKind, Publisher, SimulationTap, Stage, StageError, StageOutput};
 use sonofrag::record::mcap::{McapOptions, McapRecorder};
 use sonofrag::record::parquet::{ParquetRecorder, TABLES};
 use sonofrag::record::replay;
@@ -65,33 +63,11 @@ impl Stage for Collect {
 
 /// Runs the tiny scene through a publisher with `stages` and returns the published messages.
 fn run_tiny(stages: Vec<Box<dyn Stage>>) -> (Vec<Message>, sonofrag::bus::Report) {
-    let scene = sonofrag::scene::Scene::from_toml(SCENE, "pipeline test").unwrap();
-    let b = sonofrag::scene::build(&scene).unwrap();
-    let dt = b.physics.time_step_s;
-    let mut sim = Simulation::new(b.physics, b.particles, b.beams, b.loads);
     let seen = Arc::new(Mutex::new(Vec::new()));
     let mut all: Vec<Box<dyn Stage>> = vec![Box::new(Collect(seen.clone()))];
     all.extend(stages);
-    let mut publisher = Publisher::new(all, DEFAULT_CAPACITY).unwrap();
     let tap = SimulationTap { frame_interval_steps: 50, energy_interval_steps: 10, target_interval_steps: 10 };
-    let run_start = RunStart {
-        scene_name: scene.name.clone(),
-        scene_toml: SCENE.into(),
-        seeds: BTreeMap::from([("scene".to_string(), scene.seed)]),
-        specimen_hash: None,
-        program_version: PROGRAM_VERSION.into(),
-        time_step_s: dt,
-    };
-    tap.start(&mut publisher, run_start, &mut sim);
-    let mut broken = 0u64;
-    while sim.step < STEPS {
-        sim.step().unwrap();
-        broken += tap.after_step(&mut publisher, &mut sim) as u64;
-    }
-    tap.last(&mut publisher, &mut sim);
-    let end = publisher.run_end("time_reached", sim.step, sim.time_s, broken);
-    publisher.publish(Message::RunEnd(Arc::new(end)));
-    let report = publisher.finish();
+    let (_, _, report) = common::drive(SCENE, all, tap, STEPS);
     let seen = std::mem::take(&mut *seen.lock().unwrap());
     (seen, report)
 }
