@@ -15,8 +15,12 @@ use super::error::{Result, bail};
 pub(crate) struct LmResult {
     pub x: Vec<f64>,
     pub chi2: f64,
-    /// Full n_par × n_par covariance; rows and columns of fixed parameters are zero.
+    /// Full n_par × n_par covariance; rows and columns of fixed parameters are zero, those of
+    /// free parameters that the data do not constrain at the minimum are NaN.
     pub covariance: DMatrix<f64>,
+    /// Free parameters with no effect on the residuals at the minimum (a zero Jacobian column,
+    /// e.g. the scale of a term whose weight went to zero): their value is arbitrary.
+    pub unidentified: Vec<usize>,
     pub iterations: usize,
 }
 
@@ -102,18 +106,51 @@ pub(crate) fn minimize(
         }
     }
 
+    // Parameters the data do not constrain at the minimum are not identifiable: a vanishing
+    // Jacobian column (the scale of a term whose weight went to zero), or a combination of
+    // columns that vanishes (A and β once the exponential term of the Åström form is gone:
+    // only A(1−β) is measured). Instead of failing the whole fit, drop them one at a time from
+    // the normal matrix, the one with the largest share of its weakest direction first, until
+    // the rest is well conditioned; their covariance is NaN and the others' covariance holds
+    // them at their fitted values.
     let jf = free_cols(&j);
-    let Some(ch) = (jf.transpose() * &jf).cholesky() else {
-        bail!("fit: singular normal matrix at the minimum (parameters not identifiable from these data)");
+    let mut kept: Vec<usize> = (0..nf).filter(|&c| jf.column(c).norm_squared() > 0.0).collect();
+    let ch = loop {
+        if kept.is_empty() {
+            bail!("fit: no parameter affects the residuals at the minimum");
+        }
+        let jk = DMatrix::from_fn(n_res, kept.len(), |k, c| jf[(k, kept[c])]);
+        let a = jk.transpose() * &jk;
+        // Correlation scaling, so that the test does not depend on the parameters' units.
+        let d: Vec<f64> = (0..kept.len()).map(|c| a[(c, c)].sqrt().recip()).collect();
+        let corr = DMatrix::from_fn(kept.len(), kept.len(), |r, c| a[(r, c)] * d[r] * d[c]);
+        let eig = corr.clone().symmetric_eigen();
+        let (weakest, &lambda_min) =
+            eig.eigenvalues.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1)).expect("non-empty");
+        if lambda_min > 1e-12 * kept.len() as f64 {
+            if let Some(ch) = a.cholesky() {
+                break ch;
+            }
+        }
+        let v = eig.eigenvectors.column(weakest);
+        let drop = (0..kept.len()).max_by(|&x, &y| v[x].abs().total_cmp(&v[y].abs())).expect("non-empty");
+        kept.remove(drop);
     };
+    let unidentified: Vec<usize> = (0..nf).filter(|c| !kept.contains(c)).map(|c| idx[c]).collect();
     let cf = ch.inverse();
     let mut covariance = DMatrix::zeros(n_par, n_par);
-    for (a, &ia) in idx.iter().enumerate() {
-        for (b, &ib) in idx.iter().enumerate() {
-            covariance[(ia, ib)] = cf[(a, b)];
+    for &i in &unidentified {
+        for k in 0..n_par {
+            covariance[(i, k)] = f64::NAN;
+            covariance[(k, i)] = f64::NAN;
         }
     }
-    Ok(LmResult { x, chi2, covariance, iterations })
+    for (a, &ca) in kept.iter().enumerate() {
+        for (b, &cb) in kept.iter().enumerate() {
+            covariance[(idx[ca], idx[cb])] = cf[(a, b)];
+        }
+    }
+    Ok(LmResult { x, chi2, covariance, unidentified, iterations })
 }
 
 #[cfg(test)]
@@ -177,5 +214,36 @@ mod tests {
         assert!((res.x[1] - 0.5).abs() < 1e-8, "b = {}", res.x[1]);
         assert_eq!(res.covariance[(0, 0)], 0.0);
         assert!(minimize(1, &[1.0], &[true], |_, _, _| true, |_| true, 5).is_err());
+    }
+
+    #[test]
+    fn a_parameter_without_effect_is_reported_not_fatal() {
+        // y = p0 + p1·p2·x with p1 driven to 0 by the data (y = 2 exactly): at the minimum p2 has
+        // no effect, its column is zero. The fit must return p0 = 2 with the variance 1/n of a
+        // mean (Jacobian column of ones), p2 flagged unidentified with NaN covariance.
+        // Before this rule the whole fit failed with "singular normal matrix".
+        let xs = [0.0, 1.0, 2.0, 3.0];
+        let res = minimize(
+            4,
+            &[0.0, 0.0, 1.0],
+            &[true, false, true],
+            |p, r, j| {
+                for k in 0..4 {
+                    r[k] = p[0] + p[1] * p[2] * xs[k] - 2.0;
+                    j[(k, 0)] = 1.0;
+                    j[(k, 1)] = p[2] * xs[k];
+                    j[(k, 2)] = p[1] * xs[k];
+                }
+                true
+            },
+            |_| true,
+            50,
+        )
+        .unwrap();
+        assert!((res.x[0] - 2.0).abs() < 1e-12);
+        assert_eq!(res.unidentified, vec![2]);
+        assert!((res.covariance[(0, 0)] - 0.25).abs() < 1e-12);
+        assert!(res.covariance[(2, 2)].is_nan() && res.covariance[(0, 2)].is_nan());
+        assert_eq!(res.covariance[(1, 1)], 0.0, "a fixed parameter keeps zero covariance");
     }
 }

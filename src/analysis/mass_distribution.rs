@@ -222,11 +222,14 @@ impl AstromParams {
 #[derive(Clone, Debug, PartialEq)]
 pub struct AstromFit {
     pub params: AstromParams,
-    /// 1σ of each parameter; `sigma.tau` is 0 when τ was fixed.
+    /// 1σ of each parameter; `sigma.tau` is 0 when τ was fixed, and a σ is NaN for a parameter
+    /// the data do not constrain at the minimum (m̄1 when β = 0; τ and m̄0 when β = 1).
     pub sigma: AstromParams,
     /// Covariance in the order (A, β, τ, m̄0, m̄1).
     pub covariance: [[f64; 5]; 5],
     pub tau_fixed: bool,
+    /// Free parameters the data do not constrain at the minimum (their σ is NaN), by name.
+    pub unidentified: Vec<&'static str>,
     /// Pearson χ² = Σ (N_k − μ_k)²/μ_k over the bins used, with μ_k the fitted expected count.
     pub chi2: f64,
     /// Bins used − free parameters.
@@ -378,13 +381,16 @@ pub fn fit_astrom(
             covariance[i][j] = scale[i] * scale[j] * res.covariance[(i, j)];
         }
     }
-    let sd = |i: usize| covariance[i][i].max(0.0).sqrt();
+    // NaN (not 0) for a parameter the data do not constrain (lm::LmResult::unidentified), e.g.
+    // m̄1 once β = 0: `f64::max` would turn the NaN into 0, a false certainty.
+    let sd = |i: usize| if covariance[i][i].is_nan() { f64::NAN } else { covariance[i][i].max(0.0).sqrt() };
     let n_free = free.iter().filter(|&&f| f).count();
     Ok(AstromFit {
         params,
         sigma: AstromParams { amplitude: sd(0), beta: sd(1), tau: sd(2), m0: sd(3), m1: sd(4) },
         covariance,
         tau_fixed: fix_tau.is_some(),
+        unidentified: res.unidentified.iter().map(|&i| ["amplitude", "beta", "tau", "m0", "m1"][i]).collect(),
         chi2,
         dof: nu - n_free,
         bins_used: nu,
@@ -695,6 +701,63 @@ mod tests {
             assert!((f.chi2 - nu).abs() < 5.0 * (2.0 * nu).sqrt(), "χ² {} ν {nu}", f.chi2);
         }
         assert!(!free.tau_fixed && fixed.tau_fixed && free.sigma.tau > 0.0);
+    }
+
+    #[test]
+    fn astrom_fit_of_particle_masses_needs_the_discrete_bins_left_out() {
+        // A DEM fragment is a whole number of particles, each of one of the two masses of the
+        // bi-disperse packing (1 and 0.95³ = 0.857 in units of the larger, model.md §1). Sample
+        // the Åström density (τ = 5/3, β = 0.5, 20 realizations × 3000 fragments, m in units of
+        // the total mass of 22013 particles), round each to n ≥ 1 particles, and give the
+        // fragment the mass of n particles drawn at random. For a few particles the masses are
+        // discrete clusters and the 10-per-decade bins narrower than a particle, so some bins
+        // can hold no mass at all: fitted from the first bin, no smooth F(m) follows them (this
+        // is what made the fits of the quick sweeps fail, or end with χ²/ν ≫ 1). Above ~10
+        // particles a bin is ≥ 2.6 particles wide and the spread of the n-particle masses
+        // (0.14 n) closes the gaps, so the default cut (`astrom_fit_min_particles` = 10) fits a
+        // continuous density. Criteria: τ within the fit's 4σ plus 0.03 (the residual
+        // rounding, ≤ half a particle at each edge of a bin ≥ 2.6 wide), χ²/ν < 2.
+        let m_p = 1.0 / 22013.0;
+        let small = 0.95f64.powi(3);
+        let mut p = AstromParams { amplitude: 1.0, beta: 0.99, tau: 5.0 / 3.0, m0: 0.02, m1: 0.08 };
+        let w_pow = (1.0 - p.beta) * integral(&AstromParams { beta: 0.0, ..p }, m_p, 1.0);
+        let w_exp = p.beta * p.m1 * ((-m_p / p.m1).exp() - (-1.0 / p.m1).exp());
+        let (n_real, n_per) = (20usize, 3000usize);
+        p.amplitude = n_per as f64 / (w_pow + w_exp);
+        let (e0, e1) = ((-m_p / p.m1).exp(), (-1.0 / p.m1).exp());
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let m_min = small * m_p;
+        let mut h = MassHistogram::new(LogBins::new(m_min, 1.0, 10).unwrap());
+        let mut sample = Vec::with_capacity(n_per);
+        for _ in 0..n_real {
+            sample.clear();
+            while sample.len() < n_per {
+                let m = if rng.random::<f64>() * (w_pow + w_exp) < w_pow {
+                    let m = power_law(&mut rng, p.tau, m_p, 1.0);
+                    if rng.random::<f64>() >= (-m / p.m0).exp() {
+                        continue;
+                    }
+                    m
+                } else {
+                    -p.m1 * (e0 - rng.random::<f64>() * (e0 - e1)).ln()
+                };
+                let n = (m / m_p).round().max(1.0) as usize;
+                let mass: f64 = (0..n).map(|_| if rng.random::<bool>() { 1.0 } else { small }).sum();
+                sample.push(mass * m_p);
+            }
+            h.add_realization(&sample).unwrap();
+        }
+        let d = h.density(Normalisation::PerRealization).unwrap();
+        let start = AstromParams { amplitude: p.amplitude, beta: 0.9, tau: 1.5, m0: 0.01, m1: 0.15 };
+        let first_bin = fit_astrom(&d, &start, None, &AstromFitOptions::default());
+        if let Ok(g) = &first_bin {
+            assert!(g.chi2 / g.dof as f64 > 2.0, "the first-bin fit should not describe the data: {g:?}");
+        }
+        let cut = AstromFitOptions { m_lo: 10.0 * m_min, ..Default::default() };
+        let f = fit_astrom(&d, &start, None, &cut).unwrap();
+        let chi2_per_dof = f.chi2 / f.dof as f64;
+        assert!((f.params.tau - p.tau).abs() < 4.0 * f.sigma.tau + 0.03, "τ = {} ± {}", f.params.tau, f.sigma.tau);
+        assert!(chi2_per_dof < 2.0, "χ²/ν = {chi2_per_dof}: {f:?}");
     }
 
     #[test]

@@ -100,7 +100,12 @@ pub const ASTROM_FIT: TableSpec = TableSpec {
         ("fit", Utf8, "", "tau_fixed (tau = 5/3) or tau_free"),
         ("status", Utf8, "", "ok, or why the fit failed (then every value is NaN)"),
         ("amplitude", F64, "1", "A, in the units of density"),
-        ("amplitude_sigma", F64, "1", "1 sigma of A (unscaled Poisson covariance)"),
+        (
+            "amplitude_sigma",
+            F64,
+            "1",
+            "1 sigma of A (unscaled Poisson covariance); any sigma is NaN for a parameter the data do not constrain at the minimum (docs/decisions.md)",
+        ),
         ("beta", F64, "1", "beta in [0, 1]"),
         ("beta_sigma", F64, "1", "1 sigma of beta"),
         ("tau", F64, "1", "tau"),

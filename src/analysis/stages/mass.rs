@@ -186,8 +186,9 @@ pub fn write_mass_tables(
 
     // Åström fits: τ fixed at 5/3, then free from the fixed result (fit_astrom_fixed_and_free,
     // unrolled so that a failure of one is recorded without losing the other).
-    let fit_options =
-        AstromFitOptions { m_lo: options.astrom_fit_m_min, m_hi: options.astrom_fit_m_max, ..Default::default() };
+    // edges[0] is the smallest one-particle mass fraction (accumulate_fragment_masses).
+    let m_lo = options.astrom_fit_m_min.max(options.astrom_fit_min_particles * hist.bins.edges[0]);
+    let fit_options = AstromFitOptions { m_lo, m_hi: options.astrom_fit_m_max, ..Default::default() };
     let start = scaled_start(&density, &options.astrom_start_params());
     let fixed = fit_astrom(&density, &start, Some(5.0 / 3.0), &fit_options);
     let free_start = fixed.as_ref().map(|f| f.params).unwrap_or(start);

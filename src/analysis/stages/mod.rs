@@ -111,9 +111,17 @@ pub struct AnalysisOptions {
     /// bi-disperse packing in the first bin).
     pub mass_bins_per_decade: usize,
     pub mass_normalisation: MassNormalisation,
-    /// Åström fit range: only bins wholly inside [min, max] (normalised mass).
+    /// Åström fit range: only bins wholly inside [min, max] (normalised mass), and above
+    /// `astrom_fit_min_particles`.
     pub astrom_fit_m_min: f64,
     pub astrom_fit_m_max: f64,
+    /// The fit also leaves out bins whose lower edge lies below this many smallest-particle
+    /// masses. Fragments of a few particles have discrete masses, so the narrow log bins there
+    /// hold structural zeros (no fragment mass lies between one and two particles) that no
+    /// smooth F(m) can follow. Above ~10 particles a 10-per-decade bin is ≥ 2.6 particles wide
+    /// and the spread of the bi-disperse n-particle masses closes the gaps (tested in
+    /// analysis::mass_distribution). 0 fits from the first bin. See docs/decisions.md.
+    pub astrom_fit_min_particles: f64,
     pub astrom_start: AstromStart,
     /// Smallest s fitted by the Q3 Weibull form ("large fragments", model.md §8).
     pub weibull_s_min: f64,
@@ -144,6 +152,7 @@ impl Default for AnalysisOptions {
             mass_normalisation: MassNormalisation::PerRealization,
             astrom_fit_m_min: 0.0,
             astrom_fit_m_max: 1.0,
+            astrom_fit_min_particles: 10.0,
             astrom_start: AstromStart::default(),
             weibull_s_min: 0.2,
             damage_window_s: 2e-6,
@@ -184,6 +193,7 @@ impl AnalysisOptions {
         nonneg("touching_gap_m", o.touching_gap_m)?;
         count("mass_bins_per_decade", o.mass_bins_per_decade, 1000)?;
         nonneg("astrom_fit_m_min", o.astrom_fit_m_min)?;
+        nonneg("astrom_fit_min_particles", o.astrom_fit_min_particles)?;
         if o.astrom_fit_m_max.is_nan() || o.astrom_fit_m_max <= o.astrom_fit_m_min {
             bail!(
                 "analysis.astrom_fit_m_max = {}: must be > astrom_fit_m_min = {}",
