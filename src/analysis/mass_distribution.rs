@@ -305,6 +305,15 @@ pub fn fit_astrom(
         bail!("fit_astrom: negative or NaN count");
     }
     let nu = used.len();
+    // Each free parameter needs a populated bin: one fragment (an unbroken sphere) or a few
+    // masses in range would otherwise be "fitted" through empty bins, with meaningless numbers.
+    let populated = used.iter().filter(|&&k| density.counts[k] > 0.0).count();
+    let needed = if fix_tau.is_some() { 4 } else { 5 };
+    if populated <= needed {
+        bail!(
+            "fit_astrom: {populated} populated bins in the fit range for {needed} free parameters (too few fragments)"
+        );
+    }
     // Quadrature nodes (m, weight including dm = m du and S) for every used bin, once.
     let mut nodes = Vec::with_capacity(nu * GL5.len());
     for &k in &used {
@@ -639,6 +648,19 @@ mod tests {
             assert!((got - want).abs() < 1e-6 * want, "{q:?}");
         }
         assert!(f.chi2 < 1e-8);
+    }
+
+    #[test]
+    fn astrom_fit_of_an_unbroken_sphere_is_refused() {
+        // One fragment of mass 1 (an unbroken sphere): a single populated bin cannot determine
+        // four or five parameters, so both fits must fail with the reason, not return numbers.
+        let mut h = MassHistogram::new(LogBins::new(1e-4, 1.0, 10).unwrap());
+        h.add_realization(&[1.0]).unwrap();
+        let d = h.density(Normalisation::PerRealization).unwrap();
+        for fix in [Some(5.0 / 3.0), None] {
+            let e = fit_astrom(&d, &truth(), fix, &AstromFitOptions::default()).unwrap_err();
+            assert!(e.to_string().contains("too few fragments"), "{e}");
+        }
     }
 
     #[test]
