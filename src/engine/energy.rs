@@ -26,6 +26,16 @@ impl WorkIntegral {
         self.d[0]
     }
 
+    /// The whole quadrature state (value and history), for checkpoints.
+    pub(crate) fn raw(&self) -> [f64; 6] {
+        self.d
+    }
+
+    /// Puts back a state saved by [`WorkIntegral::raw`].
+    pub(crate) fn from_raw(d: [f64; 6]) -> Self {
+        Self { d }
+    }
+
     /// Sets the power at the start of the run.
     pub fn start(&mut self, quadrature: Quadrature, power_w: f64, dt: f64) {
         self.d = [0.0; 6];

@@ -231,7 +231,12 @@ impl NeighborList {
         }
         // Pairs are distinct, so the unstable sort has a unique result.
         self.pairs.par_sort_unstable();
+        self.fill_csr(n);
+    }
 
+    /// The CSR over `pairs` for `n` particles, into `adj_start` (zeroed, of length `n + 1`) and
+    /// `adj` (empty).
+    fn fill_csr(&mut self, n: usize) {
         // CSR: count, prefix-sum, then fill in pair order (so each row is increasing).
         for &[i, j] in &self.pairs {
             self.adj_start[i as usize + 1] += 1;
@@ -252,6 +257,35 @@ impl NeighborList {
             self.adj[*cj as usize] = 2 * k + 1;
             *cj += 1;
         }
+    }
+
+    /// Whether the list was ever built, and the positions of the last build \[m] (a checkpoint's
+    /// part of the list: with `pairs` and `builds` it fixes every later step).
+    pub(crate) fn build_state(&self) -> (bool, &[Vec3]) {
+        (self.built, &self.ref_pos)
+    }
+
+    /// Puts back a list saved by a checkpoint: `pairs` (sorted, `i < j < n_particles`, as a build
+    /// leaves them), the build flag, the positions of the last build and the build count; the
+    /// CSR is rebuilt from the pairs exactly as a build fills it. The caller has checked the pairs.
+    pub(crate) fn restore(
+        &mut self,
+        n_particles: usize,
+        pairs: &[[u32; 2]],
+        built: bool,
+        ref_pos: &[Vec3],
+        builds: u64,
+    ) {
+        self.built = built;
+        self.builds = builds;
+        self.ref_pos.clear();
+        self.ref_pos.extend_from_slice(ref_pos);
+        self.pairs.clear();
+        self.pairs.extend_from_slice(pairs);
+        self.adj.clear();
+        self.adj_start.clear();
+        self.adj_start.resize(n_particles + 1, 0);
+        self.fill_csr(n_particles);
     }
 
     /// Rebuilds if needed; returns whether it did.

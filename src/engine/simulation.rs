@@ -142,9 +142,10 @@ impl std::fmt::Display for NonFinite {
 impl std::error::Error for NonFinite {}
 
 const NO_BEAM: u32 = u32::MAX;
-const BEAM_OK: u8 = 0;
+/// Values of the private per-beam status (a step leaves only `BEAM_OK` and `BEAM_BROKEN`).
+pub(crate) const BEAM_OK: u8 = 0;
 const BEAM_BREAKING: u8 = 1;
-const BEAM_BROKEN: u8 = 2;
+pub(crate) const BEAM_BROKEN: u8 = 2;
 
 /// A running simulation.
 pub struct Simulation {
@@ -419,6 +420,14 @@ impl Simulation {
     fn update_neighbors(&mut self) {
         let nl = self.neighbors.as_mut().expect("pair contact declared");
         if nl.update(&self.particles.pos, &self.particles.radius) {
+            self.refresh_pair_arrays();
+        }
+    }
+
+    /// The per-pair arrays that follow from the candidate pairs: the beam of each pair, and the
+    /// load, activity and block-power slots sized to the list.
+    fn refresh_pair_arrays(&mut self) {
+        if let Some(nl) = self.neighbors.as_ref() {
             let adj = &self.beam_adjacency;
             let beams = &self.beams;
             self.pair_beam.clear();
@@ -736,6 +745,30 @@ impl Simulation {
             ang += p.pos[i].cross(&mv) + p.angvel[i] * p.inertia[i];
         }
         (lin, ang)
+    }
+
+    /// The private parts that evolve in time, for checkpoints (engine/checkpoint.rs): the
+    /// integrator's history, the per-beam status, the powers of the last evaluation and the
+    /// neighbour list.
+    pub(crate) fn checkpoint_parts(&self) -> (&Integrator, &[u8], &Powers, Option<&NeighborList>) {
+        (&self.integrator, &self.beam_status, &self.powers, self.neighbors.as_ref())
+    }
+
+    /// The same parts, to be overwritten by a checkpoint; [`Simulation::finish_restore`] must follow.
+    pub(crate) fn checkpoint_parts_mut(
+        &mut self,
+    ) -> (&mut Integrator, &mut [u8], &mut Powers, Option<&mut NeighborList>) {
+        (&mut self.integrator, &mut self.beam_status, &mut self.powers, self.neighbors.as_mut())
+    }
+
+    /// After a checkpoint was read in: the per-pair arrays from the restored pairs, no failures
+    /// of a last step, and phase timings from zero. Every other array a step reads is either
+    /// restored or overwritten by the step before it is read (beam loads, pair loads where a
+    /// pair touches, block sums, scratch).
+    pub(crate) fn finish_restore(&mut self) {
+        self.refresh_pair_arrays();
+        self.failures.clear();
+        self.times = PhaseTimes::default();
     }
 
     /// Number of candidate pairs in the neighbour list (0 without pair contacts).

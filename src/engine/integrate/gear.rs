@@ -112,6 +112,16 @@ impl Gear6 {
         Self { coeff: [c0.value(), 251.0 / 360.0, 1.0, 11.0 / 18.0, 1.0 / 6.0, 1.0 / 60.0], translation, rotation }
     }
 
+    /// The per-particle history, r2..r5 and q1..q5, for checkpoints.
+    pub(crate) fn history(&self) -> (&[[Vec3; 4]], &[[Quat; 5]]) {
+        (&self.translation, &self.rotation)
+    }
+
+    /// The history, to be overwritten by a checkpoint (same lengths as made by `new`).
+    pub(crate) fn history_mut(&mut self) -> (&mut [[Vec3; 4]], &mut [[Quat; 5]]) {
+        (&mut self.translation, &mut self.rotation)
+    }
+
     /// Translation and rotation in one pass over the particles (one sweep through memory and one
     /// parallel dispatch instead of two), with the rotation matrix of the predicted orientation.
     pub fn predict(&mut self, p: &mut Particles, dt: f64) {

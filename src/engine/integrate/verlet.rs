@@ -18,6 +18,16 @@ impl Verlet {
         Self { acc: (0..p.len()).map(|i| [p.force[i] / p.mass[i], p.torque[i] / p.inertia[i]]).collect() }
     }
 
+    /// The accelerations of the last evaluation, for checkpoints.
+    pub(crate) fn acc(&self) -> &[[Vec3; 2]] {
+        &self.acc
+    }
+
+    /// The accelerations, to be overwritten by a checkpoint (same length as made by `new`).
+    pub(crate) fn acc_mut(&mut self) -> &mut [[Vec3; 2]] {
+        &mut self.acc
+    }
+
     /// Half kick with the old accelerations, then a full drift.
     pub fn drift(&mut self, p: &mut Particles, dt: f64) {
         let h = 0.5 * dt;
