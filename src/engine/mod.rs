@@ -1,6 +1,7 @@
 //! The DEM engine: state, force kernels, integrators and the step loop.
 
 pub mod beam;
+pub mod checkpoint;
 pub mod contact;
 pub mod energy;
 pub mod guards;
@@ -11,3 +12,5 @@ pub mod reduce;
 pub mod simulation;
 pub mod state;
 pub mod target;
+
+pub use checkpoint::{CheckpointError, read_state, write_state};
