@@ -333,3 +333,30 @@ fn write_seed_corpus() {
     }
     rec.finish().unwrap();
 }
+
+/// The engine-state reader (`engine::read_state`, checkpoints), on the state of a small ball
+/// 30 steps into its impact on a vibrating plate. The seed is written here by `write_state`
+/// rather than kept in `tests/corpus/`, so that it always has the current format.
+#[test]
+fn the_engine_state_reader_never_panics() {
+    use sonofrag::engine::simulation::Simulation;
+    let text = "[particles]\nimpact_velocity_m_per_s = 145.0\ngap_m = 1e-6\n[particles.lattice_ball]\n\
+                diameter_m = 2e-3\nspacing_m = 0.5e-3\n[target]\nkind = \"vibrating\"\nperiod_s = 1e-6\n\
+                amplitude_m = 200e-6\n";
+    let new_sim = || {
+        let scene = sonofrag::scene::Scene::from_toml(text, "engine-state.toml").unwrap();
+        let b = sonofrag::scene::build(&scene).unwrap();
+        Simulation::new(b.physics, b.particles, b.beams, b.loads)
+    };
+    let mut sim = new_sim();
+    for _ in 0..30 {
+        sim.step().unwrap();
+    }
+    let mut state = Vec::new();
+    sonofrag::engine::write_state(&sim, &mut state).unwrap();
+    let mut target = new_sim();
+    let (total, errors) = fuzz("engine-state", &[state], iterations(), |bytes| {
+        sonofrag::engine::read_state(&mut target, &mut &bytes[..]).is_ok()
+    });
+    assert!(errors > 0 && errors < total, "{errors} errors of {total}");
+}
