@@ -335,7 +335,7 @@ fn hostile_states_give_errors_without_panic_or_large_allocation() {
     // reader must still never panic (a changed float is a valid state).
     let mut rng = ChaCha8Rng::seed_from_u64(20261214);
     let (mut refused, mut taken) = (0, 0);
-    for k in 0..4000 {
+    for k in 0..6000 {
         let mut b = saved.clone();
         for _ in 0..1 + rng.random_range(0..4) {
             let at = rng.random_range(0..b.len());
