@@ -406,8 +406,15 @@ struct State {
     ledger: [[f64; 6]; 6],
     breakage_j: f64,
     powers: [f64; 6],
-    /// built, builds, reference positions, pairs.
-    neighbors: Option<(bool, u64, Vec<Vec3>, Vec<[u32; 2]>)>,
+    neighbors: Option<SavedList>,
+}
+
+/// The neighbour list's part of a state.
+struct SavedList {
+    built: bool,
+    builds: u64,
+    ref_pos: Vec<Vec3>,
+    pairs: Vec<[u32; 2]>,
 }
 
 /// Overwrites the evolving state of `sim` — a simulation freshly made by `Simulation::new` from
@@ -534,7 +541,7 @@ pub fn read_state(sim: &mut Simulation, r: &mut impl Read) -> Result<(), Checkpo
             let w = |k: usize| u32::from_le_bytes(b[k..k + 4].try_into().expect("4 bytes"));
             pairs.push([w(0), w(4)]);
         })?;
-        Some((built, builds, ref_pos, pairs))
+        Some(SavedList { built, builds, ref_pos, pairs })
     } else {
         None
     };
@@ -603,7 +610,7 @@ fn check_consistency(s: &State, n: usize, dt: f64) -> Result<(), CheckpointError
     if s.plate.touching_particles > n as u64 {
         return Err(CheckpointError::new(format!("{} particles touch the plate, of {n}", s.plate.touching_particles)));
     }
-    if let Some((built, builds, _, pairs)) = &s.neighbors {
+    if let Some(SavedList { built, builds, pairs, .. }) = &s.neighbors {
         if !*built && (*builds != 0 || !pairs.is_empty()) {
             return Err(CheckpointError::new("a neighbour list never built has builds or pairs"));
         }
@@ -655,8 +662,8 @@ fn apply(sim: &mut Simulation, s: State) {
     beam_status.copy_from_slice(&s.beam_status);
     let [plate_w, contact_damping_w, plate_damping_w, friction_w, background_damping_w, external_w] = s.powers;
     *powers = Powers { plate_w, contact_damping_w, plate_damping_w, friction_w, background_damping_w, external_w };
-    if let (Some(nl), Some((built, builds, ref_pos, pairs))) = (neighbors, &s.neighbors) {
-        nl.restore(n, pairs, *built, ref_pos, *builds);
+    if let (Some(nl), Some(list)) = (neighbors, &s.neighbors) {
+        nl.restore(n, &list.pairs, list.built, &list.ref_pos, list.builds);
     }
     sim.finish_restore();
 }
