@@ -84,6 +84,15 @@ enum Command {
         #[command(flatten)]
         recorders: RecorderFlags,
     },
+    /// Continue a killed or interrupted impact run in DIR from its last checkpoint
+    /// (checkpoint.bin): the results equal those of a run never stopped, bit for bit.
+    Resume {
+        /// The run's output folder (the --out of `sonofrag impact`).
+        dir: PathBuf,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
     /// Feed a recording (run.mcap) through the same stages as the live run: writes the Parquet
     /// tables and run.rrd afresh in the output folder.
     Replay {
@@ -293,41 +302,14 @@ fn main() -> ExitCode {
                 interrupt: Some(interrupt),
                 force,
             };
-            match sonofrag::run::run(&scene, &options) {
-                Ok(s) => {
-                    println!(
-                        "{}: {} particles, {} beams, {} steps ({:.2} µs simulated) in {:.1} s; {} beams broke; \
-                         peak plate force {:.3e} N; energy balance error {:.2e}; waited {:.2} s on stages; {}",
-                        s.scene,
-                        s.particles,
-                        s.beams,
-                        s.steps,
-                        s.simulated_time_s * 1e6,
-                        s.wall_time_s,
-                        s.broken_beams,
-                        s.plate.peak_force_n,
-                        s.energy_balance_relative_error,
-                        s.backpressure_wait_s,
-                        s.end_reason.name()
-                    );
-                    print!("outputs:\n{}", sonofrag::run::open_hints(&s.files));
-                    for f in &s.stage_faults {
-                        eprintln!("error: stage {f}");
-                    }
-                    if !s.stage_faults.is_empty() {
-                        ExitCode::FAILURE
-                    } else if s.end_reason == sonofrag::run::EndReason::Interrupted {
-                        eprintln!("interrupted: the recordings hold the run up to step {}", s.steps);
-                        ExitCode::from(130)
-                    } else {
-                        ExitCode::SUCCESS
-                    }
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::FAILURE
-                }
-            }
+            finish_run(sonofrag::run::run(&scene, &options))
+        }
+        Command::Resume { dir, quiet } => {
+            let interrupt = Arc::new(AtomicBool::new(false));
+            install_interrupt_handler(interrupt.clone());
+            let options =
+                sonofrag::run::RunOptions { progress: !quiet, interrupt: Some(interrupt), ..Default::default() };
+            finish_run(sonofrag::run::resume(&dir, &options))
         }
         Command::Replay { recording, out, partial, force, recorders } => {
             let selection = recorders.apply(sonofrag::run::OutputSelection::default());
@@ -416,11 +398,12 @@ fn main() -> ExitCode {
                 match sonofrag::sweep::run_sweep(&plan, &out, &options) {
                     Ok(r) => {
                         println!(
-                            "{}: {} points, {} runs: {} done now, {} already finished, {} failed, {} unfinished removed; {:.1} s",
+                            "{}: {} points, {} runs: {} done now ({} continued from a checkpoint), {} already finished, {} failed, {} unfinished removed; {:.1} s",
                             file.display(),
                             plan.points.len(),
                             r.total,
                             r.ran,
+                            r.resumed,
                             r.skipped,
                             r.failed.len(),
                             r.removed_temporaries,
@@ -617,6 +600,48 @@ fn print_aggregate(plan: &sonofrag::sweep::Plan, out: &std::path::Path) -> bool 
         Err(e) => {
             eprintln!("error: {e}");
             false
+        }
+    }
+}
+
+/// Prints what a run (`impact`, `resume`) did and where its outputs are; its exit code.
+fn finish_run(result: Result<sonofrag::run::RunSummary, sonofrag::run::RunError>) -> ExitCode {
+    match result {
+        Ok(s) => {
+            println!(
+                "{}: {} particles, {} beams, {} steps ({:.2} µs simulated) in {:.1} s; {} beams broke; \
+                 peak plate force {:.3e} N; energy balance error {:.2e}; waited {:.2} s on stages; {}",
+                s.scene,
+                s.particles,
+                s.beams,
+                s.steps,
+                s.simulated_time_s * 1e6,
+                s.wall_time_s,
+                s.broken_beams,
+                s.plate.peak_force_n,
+                s.energy_balance_relative_error,
+                s.backpressure_wait_s,
+                s.end_reason.name()
+            );
+            print!("outputs:\n{}", sonofrag::run::open_hints(&s.files));
+            for f in &s.stage_faults {
+                eprintln!("error: stage {f}");
+            }
+            if !s.stage_faults.is_empty() {
+                ExitCode::FAILURE
+            } else if s.end_reason == sonofrag::run::EndReason::Interrupted {
+                eprintln!(
+                    "interrupted: the recordings hold the run up to step {}; `sonofrag resume DIR` continues it",
+                    s.steps
+                );
+                ExitCode::from(130)
+            } else {
+                ExitCode::SUCCESS
+            }
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
         }
     }
 }

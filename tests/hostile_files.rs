@@ -360,3 +360,27 @@ fn the_engine_state_reader_never_panics() {
     });
     assert!(errors > 0 && errors < total, "{errors} errors of {total}");
 }
+
+/// The run-checkpoint container (`checkpoint.bin`: header JSON, engine state, CRC32), seeded with
+/// a real one written by a run stopped at its first checkpoint.
+#[test]
+fn the_run_checkpoint_reader_never_panics() {
+    let dir = std::env::temp_dir().join(format!("sonofrag-fuzz-run-checkpoint-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let text = "[particles]\nimpact_velocity_m_per_s = 145.0\ngap_m = 1e-6\n[particles.lattice_ball]\n\
+                diameter_m = 2e-3\nspacing_m = 0.5e-3\n[end]\ntime_s = 0.2e-6\n\
+                [output]\nrecorders = [\"mcap\"]\nfinal_state = false\ncheckpoint_interval_s = 0.1e-6\n";
+    let scene = sonofrag::scene::Scene::from_toml(text, "run-checkpoint.toml").unwrap();
+    // Interrupted before its first step: the checkpoint it leaves is kept (a finished run removes
+    // its own).
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+    let options = sonofrag::run::RunOptions { out_dir: Some(dir.clone()), interrupt: Some(stop), ..Default::default() };
+    sonofrag::run::run(&scene, &options).unwrap();
+    let seed = std::fs::read(sonofrag::run::checkpoint::path(&dir)).unwrap();
+    assert!(sonofrag::run::checkpoint::parse(&seed).is_ok());
+    let (total, errors) =
+        fuzz("run-checkpoint", &[seed], iterations(), |bytes| sonofrag::run::checkpoint::parse(bytes).is_ok());
+    // Almost every mutation breaks the CRC; the few that keep it (none expected) parse.
+    assert!(errors > 0 && errors <= total, "{errors} errors of {total}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -246,10 +246,16 @@ fn cli_interrupt_then_resume_runs_nothing_twice() {
     assert!(finished.len() < 3, "the interrupt came before the end");
     let mtime = |k: usize| std::fs::metadata(run_dir(&out, p, k).join("summary.json")).unwrap().modified().unwrap();
     let before: Vec<_> = finished.iter().map(|&k| mtime(k)).collect();
+    // The run the interrupt stopped (if one was under way) left a checkpoint: it is continued.
+    let checkpointed = (0..3).filter(|&k| tmp_dir(&out, p, k).join("checkpoint.bin").is_file()).count();
     let again = sweep().output().unwrap();
     let stdout = String::from_utf8_lossy(&again.stdout);
     assert!(again.status.success(), "{stdout}\n{}", String::from_utf8_lossy(&again.stderr));
-    let expect = format!("{} done now, {} already finished", 3 - finished.len(), finished.len());
+    let expect = format!(
+        "{} done now ({checkpointed} continued from a checkpoint), {} already finished",
+        3 - finished.len(),
+        finished.len()
+    );
     assert!(stdout.contains(&expect), "expected {expect:?} in {stdout}");
     for (&k, t) in finished.iter().zip(&before) {
         assert_eq!(mtime(k), *t, "run r{k} finished before the interrupt and was not redone");

@@ -32,6 +32,18 @@ pub trait Stage: Send {
     fn on_message(&mut self, msg: &Message) -> Result<(), StageError>;
     /// Called once after the last message (also after a fault, so files can be closed).
     fn finish(self: Box<Self>) -> Result<StageOutput, StageError>;
+    /// Makes everything received so far durable enough to be read back by a later process
+    /// ([`Publisher::sync`], before a checkpoint). Only a stage whose file a resumed run reads
+    /// needs it (the MCAP recorder); the others rewrite their files from that recording.
+    fn flush(&mut self) -> Result<(), StageError> {
+        Ok(())
+    }
+}
+
+/// What travels on a stage's channel: a message, or a flush request to acknowledge.
+enum Envelope {
+    Message(Message),
+    Flush(Sender<Result<(), String>>),
 }
 
 /// What a stage leaves behind.
@@ -126,7 +138,7 @@ impl Report {
 
 /// The fan-out that the simulation loop (or a replay) publishes into.
 pub struct Publisher {
-    senders: Vec<Sender<Message>>,
+    senders: Vec<Sender<Envelope>>,
     handles: Vec<(String, JoinHandle<StageReport>)>,
     blocked: Duration,
     counts: [u64; 7],
@@ -142,7 +154,7 @@ impl Publisher {
         let mut handles = Vec::with_capacity(stages.len());
         for stage in stages {
             let name = stage.name();
-            let (tx, rx) = bounded::<Message>(capacity.max(1));
+            let (tx, rx) = bounded::<Envelope>(capacity.max(1));
             let thread_name = format!("stage-{name}");
             let report_name = name.clone();
             let handle = std::thread::Builder::new().name(thread_name).spawn(move || {
@@ -154,7 +166,21 @@ impl Publisher {
                     fault: None,
                     output: Ok(Default::default()),
                 };
-                for msg in rx.iter() {
+                for envelope in rx.iter() {
+                    let msg = match envelope {
+                        Envelope::Message(m) => m,
+                        Envelope::Flush(ack) => {
+                            let done = match &report.fault {
+                                Some(f) => Err(f.to_string()),
+                                None => match catch_unwind(AssertUnwindSafe(|| stage.flush())) {
+                                    Ok(r) => r.map_err(|e| e.to_string()),
+                                    Err(p) => Err(panic_text(p)),
+                                },
+                            };
+                            let _ = ack.send(done);
+                            continue;
+                        }
+                    };
                     report.received += 1;
                     if report.fault.is_some() {
                         continue;
@@ -185,7 +211,7 @@ impl Publisher {
         let mut msg = Some(msg);
         for (k, tx) in self.senders.iter().enumerate() {
             let m = if k + 1 == n { msg.take().expect("message") } else { msg.clone().expect("message") };
-            match tx.try_send(m) {
+            match tx.try_send(Envelope::Message(m)) {
                 Ok(()) => {}
                 Err(TrySendError::Full(m)) => {
                     let t0 = Instant::now();
@@ -196,6 +222,36 @@ impl Publisher {
                 Err(TrySendError::Disconnected(_)) => {}
             }
         }
+    }
+
+    /// Waits until every stage has handled every message published so far and flushed its output
+    /// ([`Stage::flush`]): after this, a recording holds everything published, for a checkpoint.
+    /// Fails with the stage's fault if a stage has failed or is gone.
+    pub fn sync(&mut self) -> Result<(), String> {
+        let (ack_tx, ack_rx) = crossbeam_channel::unbounded();
+        let t0 = Instant::now();
+        let mut sent = 0;
+        for (tx, (name, _)) in self.senders.iter().zip(&self.handles) {
+            if tx.send(Envelope::Flush(ack_tx.clone())).is_err() {
+                return Err(format!("stage {name} is gone"));
+            }
+            sent += 1;
+        }
+        drop(ack_tx);
+        for _ in 0..sent {
+            match ack_rx.recv() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => return Err(e),
+                Err(_) => return Err("a stage ended before it flushed".into()),
+            }
+        }
+        self.blocked += t0.elapsed();
+        Ok(())
+    }
+
+    /// Messages published so far, all kinds.
+    pub fn published_total(&self) -> u64 {
+        self.counts.iter().sum()
     }
 
     /// Total time `publish` has spent blocked so far.

@@ -227,6 +227,16 @@ impl Stage for McapRecorder {
         self.close()?;
         Ok(StageOutput { files: vec![self.path.clone()], value: None })
     }
+
+    /// Closes the open chunk and hands it to the OS, so that a process killed after a checkpoint
+    /// leaves every message published before it readable (`replay::read_prefix`).
+    fn flush(&mut self) -> Result<(), StageError> {
+        if let Some(w) = self.writer.as_mut() {
+            w.flush().map_err(RecordError::from)?;
+            self.last_flush = Instant::now();
+        }
+        Ok(())
+    }
 }
 
 /// Rewrites the readable prefix of a damaged or unfinished recording (a `.tmp` left by a killed

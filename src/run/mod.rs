@@ -14,6 +14,10 @@
 //! DIR/final_particles.csv   the final particle state (output.final_state)
 //! DIR/run.status.json       written first and replaced last: running → finished / interrupted /
 //!                           failed (see [`RunStatus`]); a run killed outright leaves `running`
+//! DIR/checkpoint.bin        the last checkpoint (output.checkpoint_interval_s, and on SIGINT), from
+//!                           which `sonofrag resume DIR` continues bit for bit ([`checkpoint`]);
+//!                           removed when the run finishes
+//! DIR/checkpoint/journal.mcap  the messages of a checkpointed run that records no MCAP
 //! ```
 //!
 //! Crash safety: every file is written under `<name>.tmp` and renamed when complete (the MCAP
@@ -37,6 +41,8 @@ use crate::record::mcap::{McapOptions, McapRecorder};
 use crate::record::parquet::ParquetRecorder;
 use crate::record::{RecordError, Viewer};
 use crate::scene::{BuiltScene, Output, Recorder, Scene};
+
+pub mod checkpoint;
 
 /// Why a run stopped.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -231,7 +237,17 @@ pub const STATUS_FILE: &str = "run.status.json";
 
 /// The names a run or a replay writes in its output folder (and their `.tmp` while writing):
 /// what [`claim_out_dir`] looks for, and what `force` removes. Nothing else is ever removed.
-const OUTPUT_NAMES: [&str; 6] = [STATUS_FILE, "summary.json", "run.mcap", "run.rrd", "final_particles.csv", "tables"];
+const OUTPUT_NAMES: [&str; 9] = [
+    STATUS_FILE,
+    "summary.json",
+    "run.mcap",
+    "run.rrd",
+    "final_particles.csv",
+    "tables",
+    checkpoint::FILE,
+    checkpoint::JOURNAL_DIR,
+    "run.mcap.resume.tmp",
+];
 
 /// The state of a run, in `run.status.json`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -433,14 +449,10 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
     let wall = Instant::now();
     let mut sim = Simulation::new(physics, particles, beams, loads);
     let dt = physics.time_step_s;
-    let cadence = scene.output.cadence(dt);
-    let tap = SimulationTap {
-        frame_interval_steps: cadence.frame_interval_steps,
-        energy_interval_steps: cadence.energy_interval_steps,
-        target_interval_steps: cadence.target_interval_steps,
-    };
+    let tap = tap_of(scene, dt);
     let run_start = run_start(scene, options, dt, specimen_hash)?;
     let mut status = None;
+    let mut journal = None;
     let stages = match &options.out_dir {
         Some(dir) => {
             let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(scene));
@@ -449,10 +461,183 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
             let s = RunStatus::running(scene, &selection);
             s.write(dir)?;
             status = Some(s);
-            stages(&selection, dir)?
+            let mut stages = stages(&selection, dir)?;
+            if scene.output.checkpoint_interval_s > 0.0 {
+                let (j, private) = journal_stage(&selection, dir, &mut stages)?;
+                journal = Some(JournalInfo {
+                    path: j,
+                    private,
+                    stages: checkpoint::Stages {
+                        mcap: selection.mcap,
+                        parquet: selection.parquet,
+                        rerun: selection.rerun,
+                        analysis: selection.analysis.clone(),
+                    },
+                });
+            }
+            stages
         }
         None => Vec::new(),
     };
+    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
+    let energies_start = sim.energies();
+    tap.start(&mut publisher, run_start, &mut sim);
+    let resume_from = LoopState { broken: 0, last_break_s: None, energies_start, wall_before_s: 0.0 };
+    drive(scene, options, sim, publisher, tap, status, journal, resume_from, critical_time_step_s, wall)
+}
+
+/// Where a checkpointed run keeps its messages: `run.mcap` when it records one, else a private
+/// `checkpoint/journal.mcap` added to `stages` (first, like the MCAP recorder).
+fn journal_stage(
+    selection: &OutputSelection,
+    dir: &Path,
+    stages: &mut Vec<Box<dyn Stage>>,
+) -> Result<(PathBuf, bool), RunError> {
+    if selection.mcap {
+        return Ok((PathBuf::from("run.mcap"), false));
+    }
+    let rel = Path::new(checkpoint::JOURNAL_DIR).join("journal.mcap");
+    stages.insert(0, Box::new(McapRecorder::create(dir.join(&rel), selection.mcap_options)?));
+    Ok((rel, true))
+}
+
+/// The tap of a scene: which messages are published how often.
+fn tap_of(scene: &Scene, dt: f64) -> SimulationTap {
+    let cadence = scene.output.cadence(dt);
+    SimulationTap {
+        frame_interval_steps: cadence.frame_interval_steps,
+        energy_interval_steps: cadence.energy_interval_steps,
+        target_interval_steps: cadence.target_interval_steps,
+    }
+}
+
+/// What the run loop carries from step to step besides the engine (saved in a checkpoint).
+struct LoopState {
+    broken: usize,
+    last_break_s: Option<f64>,
+    energies_start: Energies,
+    /// Wall time of earlier attempts of this run (before a resume) \[s].
+    wall_before_s: f64,
+}
+
+/// The journal of a checkpointed run and the stages it fed.
+struct JournalInfo {
+    /// Relative to the output folder.
+    path: PathBuf,
+    private: bool,
+    stages: checkpoint::Stages,
+}
+
+/// Continues a run that was killed or interrupted in `dir` from its last checkpoint: the scene
+/// and the engine state come from `checkpoint.bin`, the stages are rebuilt and fed the
+/// recording's messages up to the checkpoint, then the run goes on to its end. The result is the
+/// same, bit for bit, as that of a run never stopped (tests/checkpoint.rs).
+pub fn resume(dir: &Path, options: &RunOptions) -> Result<RunSummary, RunError> {
+    let wall = Instant::now();
+    let fail = |what: String| RunError::Config(format!("resume {}: {what}", dir.display()));
+    let Some(old_status) = RunStatus::read(dir) else {
+        return Err(fail(format!("no readable {STATUS_FILE}: not the output folder of a run")));
+    };
+    if old_status.state == RunState::Finished {
+        return Err(fail("the run has finished; there is nothing to resume".into()));
+    }
+    let ckpt = checkpoint::read(dir).map_err(|e| fail(e.to_string()))?.ok_or_else(|| {
+        fail(format!(
+            "no {} (the run stopped before its first checkpoint, or ran with output.checkpoint_interval_s = 0): \
+             start it again with `sonofrag impact SCENE --out {} --force`",
+            checkpoint::FILE,
+            dir.display()
+        ))
+    })?;
+    let h = ckpt.header;
+    let mut scene =
+        Scene::from_toml(&h.scene_toml, &checkpoint::path(dir).display().to_string()).map_err(RunError::Scene)?;
+    scene.base_dir = h.base_dir.clone();
+    crate::scene::validate(&scene).map_err(RunError::Scene)?;
+    let BuiltScene { physics, particles, beams, loads, critical_time_step_s, .. } =
+        crate::scene::build(&scene).map_err(RunError::Scene)?;
+    let mut sim = Simulation::new(physics, particles, beams, loads);
+    crate::engine::checkpoint::read_state(&mut sim, &mut &ckpt.engine_state[..])
+        .map_err(|e| fail(format!("{}: {e}", checkpoint::FILE)))?;
+
+    // The recorded messages up to the checkpoint. The source is moved aside first (a resume
+    // killed before it has rewritten them leaves it there, and the next resume takes it again).
+    let journal = dir.join(&h.journal);
+    let aside = PathBuf::from(format!("{}.resume.tmp", journal.display()));
+    if !aside.exists() {
+        let partial = crate::record::temporary_path(&journal);
+        let source = [partial, journal.clone()].into_iter().find(|p| p.is_file()).ok_or_else(|| {
+            fail(format!(
+                "neither {} nor its .tmp is there: the messages before the checkpoint are lost",
+                journal.display()
+            ))
+        })?;
+        std::fs::rename(&source, &aside)?;
+    }
+    let bytes = std::fs::read(&aside)?;
+    let mut prefix = crate::record::replay::read_prefix(&bytes);
+    drop(bytes);
+    let needed = h.messages_published as usize;
+    if prefix.len() < needed {
+        return Err(fail(format!(
+            "{} holds {} readable messages; the checkpoint needs the first {needed}",
+            aside.display(),
+            prefix.len()
+        )));
+    }
+    prefix.truncate(needed);
+
+    let selection = OutputSelection {
+        mcap: h.stages.mcap,
+        parquet: h.stages.parquet,
+        rerun: h.stages.rerun,
+        viewer: Viewer::None,
+        mcap_options: McapOptions::default(),
+        analysis: h.stages.analysis.clone(),
+    };
+    let status = RunStatus::running(&scene, &selection);
+    status.write(dir)?;
+    let mut stages = stages(&selection, dir)?;
+    if h.journal_is_private {
+        journal_stage(&selection, dir, &mut stages)?;
+    }
+    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
+    for m in prefix {
+        publisher.publish(m);
+    }
+    // Once the new recording holds the prefix, the old copy can go.
+    publisher.sync().map_err(|e| fail(format!("a stage failed while the recording was fed again: {e}")))?;
+    std::fs::remove_file(&aside)?;
+    let tap = tap_of(&scene, physics.time_step_s);
+    let journal =
+        Some(JournalInfo { path: h.journal.clone(), private: h.journal_is_private, stages: h.stages.clone() });
+    let state = LoopState {
+        broken: h.broken_beams as usize,
+        last_break_s: h.last_break_s,
+        energies_start: h.energies_start,
+        wall_before_s: h.wall_time_s,
+    };
+    let options =
+        RunOptions { out_dir: Some(dir.to_path_buf()), scene_toml: h.run_start_scene_toml.clone(), ..options.clone() };
+    drive(&scene, &options, sim, publisher, tap, Some(status), journal, state, critical_time_step_s, wall)
+}
+
+/// The step loop and the end of a run, shared by [`run`] and [`resume`].
+#[allow(clippy::too_many_arguments)]
+fn drive(
+    scene: &Scene,
+    options: &RunOptions,
+    mut sim: Simulation,
+    mut publisher: Publisher,
+    tap: SimulationTap,
+    status: Option<RunStatus>,
+    journal: Option<JournalInfo>,
+    state: LoopState,
+    critical_time_step_s: f64,
+    wall: Instant,
+) -> Result<RunSummary, RunError> {
+    let dt = sim.physics.time_step_s;
+    let cadence = scene.output.cadence(dt);
     // Ends the status marker, if any (a failure to write it is reported, not fatal to the run's
     // own result, which is already on disk).
     let end_status = |state: RunState, steps: u64, reason: &str, error: Option<String>, files: &[PathBuf]| {
@@ -462,17 +647,48 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
             eprintln!("warning: {}: {e}", dir.join(STATUS_FILE).display());
         }
     };
-    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
-    let energies_start = sim.energies();
-    tap.start(&mut publisher, run_start, &mut sim);
+    let LoopState { mut broken, mut last_break_s, energies_start, wall_before_s } = state;
+    let checkpoint_steps = if journal.is_some() { scene.output.checkpoint_interval_steps(dt) } else { 0 };
+    // Writes a checkpoint of the run as it stands after a whole loop iteration.
+    let write_checkpoint = |publisher: &mut Publisher, sim: &Simulation, broken: usize, last_break_s: Option<f64>| {
+        let (Some(dir), Some(j)) = (&options.out_dir, &journal) else { return };
+        if let Err(e) = publisher.sync() {
+            eprintln!("warning: no checkpoint at step {}: a stage failed ({e})", sim.step);
+            return;
+        }
+        let header = checkpoint::Header {
+            format: "sonofrag-run-checkpoint-v1".into(),
+            program_version: PROGRAM_VERSION.into(),
+            step: sim.step,
+            time_s: sim.time_s,
+            scene_toml: match toml::to_string(scene) {
+                Ok(t) => t,
+                Err(e) => return eprintln!("warning: no checkpoint: scene → TOML: {e}"),
+            },
+            base_dir: std::path::absolute(&scene.base_dir).unwrap_or_else(|_| scene.base_dir.clone()),
+            run_start_scene_toml: options.scene_toml.clone(),
+            stages: j.stages.clone(),
+            journal: j.path.clone(),
+            journal_is_private: j.private,
+            messages_published: publisher.published_total(),
+            broken_beams: broken as u64,
+            last_break_s,
+            energies_start,
+            wall_time_s: wall_before_s + wall.elapsed().as_secs_f64(),
+        };
+        if let Err(e) = checkpoint::write(dir, &header, sim) {
+            eprintln!("warning: no checkpoint at step {}: {e}", sim.step);
+        }
+    };
     let end = &scene.end;
     let max_steps = (end.time_s.unwrap_or(end.max_time_s) / dt).round().max(1.0) as u64;
     let bar = crate::progress::step_bar(options.progress, max_steps, "");
+    bar.set_position(sim.step);
     let loop_start = Instant::now();
-    let mut last_break_s: Option<f64> = None;
-    let mut broken = 0usize;
+    let first_step = sim.step;
     let reason = loop {
         if options.interrupt.as_ref().is_some_and(|f| f.load(Ordering::Relaxed)) {
+            write_checkpoint(&mut publisher, &sim, broken, last_break_s);
             break EndReason::Interrupted;
         }
         if let Err(e) = sim.step() {
@@ -496,7 +712,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
             bar.set_message(format!(
                 "t = {:.3} µs, {:.0} steps/s, {broken} beams broken, {:.2} s waited on stages",
                 sim.time_s * 1e6,
-                sim.step as f64 / loop_start.elapsed().as_secs_f64().max(1e-9),
+                (sim.step - first_step) as f64 / loop_start.elapsed().as_secs_f64().max(1e-9),
                 publisher.blocked().as_secs_f64()
             ));
         }
@@ -510,6 +726,9 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
                 break EndReason::Quiet;
             }
         }
+        if checkpoint_steps > 0 && sim.step.is_multiple_of(checkpoint_steps) {
+            write_checkpoint(&mut publisher, &sim, broken, last_break_s);
+        }
     };
     bar.finish_and_clear();
     let loop_wall_s = loop_start.elapsed().as_secs_f64();
@@ -521,8 +740,16 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
     let drain = Instant::now();
     let report = publisher.finish();
     let stage_drain_s = drain.elapsed().as_secs_f64();
-    let mut files: Vec<PathBuf> =
-        report.stages.iter().filter_map(|s| s.output.as_ref().ok()).flat_map(|o| o.files.iter().cloned()).collect();
+    let private_journal = journal.as_ref().filter(|j| j.private).and_then(|j| j.path.parent().map(Path::to_path_buf));
+    let mut files: Vec<PathBuf> = report
+        .stages
+        .iter()
+        .filter_map(|s| s.output.as_ref().ok())
+        .flat_map(|o| o.files.iter().cloned())
+        .filter(|f| {
+            !private_journal.as_ref().zip(options.out_dir.as_ref()).is_some_and(|(j, d)| f.starts_with(d.join(j)))
+        })
+        .collect();
     let energies_end = sim.energies();
     let mut summary = RunSummary {
         scene: scene.name.clone(),
@@ -535,7 +762,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         time_step_s: dt,
         critical_time_step_s,
         simulated_time_s: sim.time_s,
-        wall_time_s: wall.elapsed().as_secs_f64(),
+        wall_time_s: wall_before_s + wall.elapsed().as_secs_f64(),
         end_reason: reason,
         energy_balance_relative_error: balance_error(&energies_start, &energies_end),
         energies_start,
@@ -572,6 +799,13 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
         } else {
             RunState::Finished
         };
+        // A finished run needs its checkpoint no more; an interrupted or failed one keeps it.
+        if state == RunState::Finished {
+            let _ = std::fs::remove_file(checkpoint::path(dir));
+            if let Some(j) = &private_journal {
+                let _ = std::fs::remove_dir_all(dir.join(j));
+            }
+        }
         let error =
             (!summary.stage_faults.is_empty()).then(|| format!("stage faults: {}", summary.stage_faults.join("; ")));
         end_status(state, sim.step, reason.name(), error, &summary.files);

@@ -398,7 +398,16 @@ pub struct Output {
     pub recorders: Vec<Recorder>,
     /// Whether to write the final particle state table (final_particles.csv).
     pub final_state: bool,
+    /// Simulated time between checkpoints \[s] (`checkpoint.bin` in the output folder, from
+    /// which `sonofrag resume` continues bit for bit); 0 turns them off. A run stopped by
+    /// SIGINT/SIGTERM also leaves one. Without the MCAP recorder, a checkpointed run keeps the
+    /// messages in `checkpoint/journal.mcap` so that the resumed run can rebuild its tables.
+    pub checkpoint_interval_s: f64,
 }
+
+/// Default checkpoint interval \[s]: a third of the paper specimen's 31 µs contact, so a killed
+/// default run loses at most ~1/12 of its 120 µs.
+pub const DEFAULT_CHECKPOINT_INTERVAL_S: f64 = 10e-6;
 
 /// A recorder stage of the pipeline (`output.recorders`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize)]
@@ -431,6 +440,7 @@ impl Default for Output {
             target_interval_s: None,
             recorders: vec![Recorder::Mcap, Recorder::Parquet, Recorder::Rerun, Recorder::Analysis],
             final_state: true,
+            checkpoint_interval_s: DEFAULT_CHECKPOINT_INTERVAL_S,
         }
     }
 }
@@ -465,6 +475,15 @@ impl Output {
                 self.target_interval_s,
                 DEFAULT_TARGET_INTERVAL_STEPS,
             ),
+        }
+    }
+
+    /// Steps between checkpoints (0: off), for a validated scene.
+    pub fn checkpoint_interval_steps(&self, time_step_s: f64) -> u64 {
+        if self.checkpoint_interval_s > 0.0 {
+            ((self.checkpoint_interval_s / time_step_s).round() as u64).max(1)
+        } else {
+            0
         }
     }
 

@@ -372,6 +372,13 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
             c.positive(&format!("output.{name}_interval_s"), s);
         }
     }
+    if !(o.checkpoint_interval_s.is_finite() && o.checkpoint_interval_s >= 0.0) {
+        c.0.push(SceneError::new(
+            "output.checkpoint_interval_s",
+            o.checkpoint_interval_s.to_string(),
+            "finite and >= 0 s (0 turns checkpoints off)",
+        ));
+    }
     let mut seen = Vec::new();
     for r in &o.recorders {
         if seen.contains(r) {

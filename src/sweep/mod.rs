@@ -23,7 +23,8 @@
 //! ```text
 //! OUT/plan.json                       the resolved points and seeds (a restart must match it)
 //! OUT/runs/<point_id>/r<k>/           one finished run (run::run's folder, summary.json last)
-//! OUT/runs/<point_id>/r<k>.tmp/       a run in progress; removed and redone on restart
+//! OUT/runs/<point_id>/r<k>.tmp/       a run in progress; on restart continued from its
+//!                                      checkpoint.bin (`run::resume`), else removed and redone
 //! OUT/aggregate/points.parquet        one row per point: parameters, mean/std/sem over runs
 //! OUT/aggregate/<point_id>/           F(m), Åström, Q3 over the point's runs, pooled damage map
 //! ```
@@ -443,8 +444,10 @@ pub struct SweepReport {
     pub skipped: usize,
     /// Runs done now.
     pub ran: usize,
-    /// Unfinished temporaries removed.
+    /// Unfinished temporaries removed (those without a checkpoint to resume from).
     pub removed_temporaries: usize,
+    /// Unfinished runs continued from their checkpoint (`run::resume`) instead of redone.
+    pub resumed: usize,
     /// Runs that failed: (run folder, reason). They are redone on restart.
     pub failed: Vec<(PathBuf, String)>,
     pub interrupted: bool,
@@ -490,7 +493,8 @@ pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<Swee
     for p in plan.points.iter().filter(|p| options.only_point.is_none_or(|i| i == p.index)) {
         for k in 0..plan.file.realizations {
             let tmp = tmp_dir(out, p, k);
-            if tmp.exists() {
+            // A killed or interrupted run with a checkpoint is continued (run_one), not redone.
+            if tmp.exists() && !crate::run::checkpoint::path(&tmp).is_file() {
                 std::fs::remove_dir_all(&tmp).map_err(|e| io(&tmp, e))?;
                 report.removed_temporaries += 1;
             }
@@ -519,7 +523,7 @@ pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<Swee
     bar.set_position(report.skipped as u64);
     bar.reset_eta();
     let next = AtomicUsize::new(0);
-    let results: Mutex<Vec<(PathBuf, std::result::Result<(), String>)>> = Mutex::new(Vec::new());
+    let results: Mutex<Vec<(PathBuf, std::result::Result<bool, String>)>> = Mutex::new(Vec::new());
     let interrupted = AtomicBool::new(false);
     std::thread::scope(|s| {
         for _ in 0..jobs {
@@ -552,7 +556,10 @@ pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<Swee
     bar.finish_and_clear();
     for (dir, r) in results.into_inner().unwrap() {
         match r {
-            Ok(()) => report.ran += 1,
+            Ok(resumed) => {
+                report.ran += 1;
+                report.resumed += resumed as usize;
+            }
             Err(e) if e == INTERRUPTED => {}
             Err(e) => report.failed.push((dir, e)),
         }
@@ -565,15 +572,16 @@ pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<Swee
 
 const INTERRUPTED: &str = "interrupted";
 
-/// Runs one realization into its temporary folder, and renames it to its final name once
-/// complete. The summary's file list is rewritten to the final paths before the rename.
+/// Runs one realization into its temporary folder (continuing it from its checkpoint when an
+/// earlier attempt left one), and renames it to its final name once complete. The summary's file
+/// list is rewritten to the final paths before the rename. `Ok(true)`: it was resumed.
 fn run_one(
     plan: &Plan,
     point: &Point,
     k: usize,
     out: &Path,
     interrupt: Option<Arc<AtomicBool>>,
-) -> std::result::Result<(), String> {
+) -> std::result::Result<bool, String> {
     let (scene, text) = plan.scene(point, k);
     let tmp = tmp_dir(out, point, k);
     let dir = run_dir(out, point, k);
@@ -590,7 +598,23 @@ fn run_one(
         // The temporary folder was removed before this run started (`run_sweep`).
         force: false,
     };
-    let summary = crate::run::run(&scene, &options).map_err(|e| e.to_string())?;
+    let mut resumed = false;
+    let summary = if crate::run::checkpoint::path(&tmp).is_file() {
+        match crate::run::resume(&tmp, &options) {
+            Ok(s) => {
+                resumed = true;
+                s
+            }
+            Err(e) => {
+                // A checkpoint that cannot be used costs the run, never the sweep: start over.
+                eprintln!("warning: {}: {e}; running it again from the start", tmp.display());
+                std::fs::remove_dir_all(&tmp).map_err(|e| format!("{}: {e}", tmp.display()))?;
+                crate::run::run(&scene, &options).map_err(|e| e.to_string())?
+            }
+        }
+    } else {
+        crate::run::run(&scene, &options).map_err(|e| e.to_string())?
+    };
     if summary.end_reason == crate::run::EndReason::Interrupted {
         return Err(INTERRUPTED.into());
     }
@@ -606,7 +630,7 @@ fn run_one(
     std::fs::write(&w, serde_json::to_string_pretty(&json).expect("summary JSON")).map_err(|e| e.to_string())?;
     std::fs::rename(&w, &summary_path).map_err(|e| e.to_string())?;
     std::fs::rename(&tmp, &dir).map_err(|e| format!("{} → {}: {e}", tmp.display(), dir.display()))?;
-    Ok(())
+    Ok(resumed)
 }
 
 /// The finished run folders of a point, in realization order.
