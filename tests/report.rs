@@ -217,3 +217,32 @@ fn pooled_statistics_equal_those_of_all_values() {
     }
     assert_eq!(pooled.n, 6.0);
 }
+
+/// The Fig. 8 inset reads the fit to each point's pooled F(m): `Sweep::stat` with a `pooled:`
+/// metric must return exactly the value and 1σ of that point's aggregate astrom_fit row, and NaN
+/// where the fit failed.
+#[test]
+fn the_fitted_exponents_come_from_the_pooled_fit() {
+    use sonofrag::report::Sweep;
+    let (st, _) = sweeps();
+    let sweep = Sweep::open(st).unwrap();
+    for p in &sweep.points {
+        let fit = st.join("aggregate").join(&p.id).join("astrom_fit.parquet");
+        let status = {
+            let f = std::fs::File::open(&fit).unwrap();
+            let b = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(f).unwrap();
+            let batch = b.build().unwrap().next().unwrap().unwrap();
+            let c = batch.column_by_name("status").unwrap();
+            let c = c.as_any().downcast_ref::<arrow::array::StringArray>().unwrap();
+            c.value(0).to_string()
+        };
+        let (beta, sigma) = (column_f64(&fit, "beta")[0], column_f64(&fit, "beta_sigma")[0]);
+        let got = sweep.stat(p, "pooled:tau_fixed:beta");
+        if status == "ok" && beta.is_finite() && sigma.is_finite() {
+            assert_eq!((got.mean, got.sem), (beta, sigma), "{}", p.id);
+        } else {
+            assert!(got.mean.is_nan(), "{}: a failed fit must give no point", p.id);
+        }
+    }
+    assert!(!sweep.points.is_empty());
+}

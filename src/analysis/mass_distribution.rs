@@ -349,7 +349,16 @@ pub fn fit_astrom(
     };
     let mut x = vec![p0.amplitude.ln(), p0.beta, p0.tau, p0.m0.ln(), p0.m1.ln()];
     let free = [true, true, fix_tau.is_none(), true, true];
-    let valid = |x: &[f64]| (0.0..=1.0).contains(&x[1]) && x.iter().all(|v| v.is_finite());
+    // m̄0 and m̄1 stay within three decades of the fitted masses: beyond, a cutoff or a scale no
+    // longer shapes F(m) over the data, and letting it run on overflows exp (ln m̄0 → ∞ when the
+    // data show no cutoff). At the bound the parameter is flagged not identifiable, not fitted.
+    let (ln_lo, ln_hi) = (
+        (used.iter().map(|&k| density.m_lo[k]).fold(f64::INFINITY, f64::min) * 1e-3).ln(),
+        (used.iter().map(|&k| density.m_hi[k]).fold(0.0, f64::max) * 1e3).ln(),
+    );
+    let scale_ok = |v: f64| v >= ln_lo && v <= ln_hi;
+    let valid =
+        |x: &[f64]| (0.0..=1.0).contains(&x[1]) && x.iter().all(|v| v.is_finite()) && scale_ok(x[3]) && scale_ok(x[4]);
     let mut variance: Vec<f64> = observed.iter().map(|&c| c.max(1.0)).collect();
     let mut mu = vec![0.0; nu];
     let mut dmu = DMatrix::zeros(nu, 5);

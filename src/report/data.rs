@@ -201,10 +201,31 @@ impl Sweep {
         Ok(Sweep { dir: dir.to_path_buf(), name, parameters, points, table })
     }
 
-    /// Mean, std and standard error of `metric` (an `analysis_summary` column) at a point.
+    /// Mean, std and standard error of `metric` (an `analysis_summary` column) at a point; or,
+    /// for `pooled:<fit>:<parameter>` (e.g. `pooled:tau_free:tau`), a parameter of the Åström fit
+    /// to the point's F(m) pooled over its realizations (`aggregate/<id>/astrom_fit`), with its 1σ
+    /// in `sem` and `std` (NaN when that fit failed or does not determine the parameter).
     pub fn stat(&self, p: &SweepPoint, metric: &str) -> Stat {
+        if let Some(rest) = metric.strip_prefix("pooled:") {
+            let (fit, param) = rest.split_once(':').unwrap_or((rest, ""));
+            let (value, sigma) = self.pooled_fit(p, fit, param).unwrap_or((f64::NAN, f64::NAN));
+            let ok = value.is_finite() && sigma.is_finite();
+            let (mean, err) = if ok { (value, sigma) } else { (f64::NAN, f64::NAN) };
+            return Stat { mean, std: err, sem: err, n: p.realizations as f64 };
+        }
         let get = |s: &str| self.table.num(&format!("{metric}_{s}")).map_or(f64::NAN, |c| c[p.row]);
         Stat { mean: get("mean"), std: get("std"), sem: get("sem"), n: p.realizations as f64 }
+    }
+
+    /// (value, 1σ) of `param` in the `fit` row (`tau_fixed`, `tau_free`) of the point's pooled
+    /// Åström fit, when its status is ok.
+    fn pooled_fit(&self, p: &SweepPoint, fit: &str, param: &str) -> Option<(f64, f64)> {
+        let t = read_table(&self.dir.join("aggregate").join(&p.id).join("astrom_fit.parquet")).ok()?;
+        let k = (0..t.rows).find(|&k| t.text("fit").is_some_and(|c| c[k] == fit))?;
+        if t.text("status")?[k] != "ok" {
+            return None;
+        }
+        Some((t.num(param)?[k], t.num(&format!("{param}_sigma"))?[k]))
     }
 
     pub fn has_parameter(&self, key: &str) -> bool {

@@ -719,7 +719,7 @@ fn fig8(s: &Study) -> FigOut {
     if !cols.is_empty() {
         panels.extend(metric_grid(
             &cols,
-            &[("astrom_free_tau", "τ (free fit) [1]", false), ("astrom_fixed_beta", "β (τ = 5/3) [1]", false)],
+            &[("pooled:tau_free:tau", "τ (free fit) [1]", false), ("pooled:tau_fixed:beta", "β (τ = 5/3) [1]", false)],
         ));
     }
     let fig = Figure {
@@ -733,9 +733,11 @@ fn fig8(s: &Study) -> FigOut {
          realizations (aggregate/<id>/mass_distribution; error bars the Poisson error of the \
          pooled counts), with the fit of seed Eq. 1 at τ = 5/3 (dashed, same colour; \
          aggregate/<id>/astrom_fit), for static plates and for the vibrating plate at its \
-         largest amplitude. Below: the exponent τ of the free fit and β of the τ = 5/3 fit, \
-         per run, mean ± standard error over the realizations, against the sweep parameter \
-         (the seed's inset); a missing point is a fit that failed in every realization.\n\n",
+         largest amplitude. Below: the exponent τ of the free fit and β of the τ = 5/3 fit to \
+         each point's pooled F(m) (aggregate/<id>/astrom_fit), with their 1σ, against the sweep \
+         parameter (the seed's inset; the seed fits F(m) accumulated over realizations too); a \
+         missing point is a pooled fit that failed or does not determine the parameter. The fits \
+         leave out fragments of fewer than 10 particles (analysis.astrom_fit_min_particles).\n\n",
     );
     if !failed.is_empty() {
         text.push_str(&format!(

@@ -225,7 +225,24 @@ pub fn write_mass_tables(
     files.push(close(t)?);
 
     let nan = AstromParams { amplitude: f64::NAN, beta: f64::NAN, tau: f64::NAN, m0: f64::NAN, m1: f64::NAN };
-    let pick = |f: &Result<AstromFit>| f.as_ref().map_or((nan, nan), |f| (f.params, f.sigma));
+    // The run summary keeps only what the data determine: a parameter the fit flags as not
+    // identifiable (its σ is NaN in astrom_fit) is NaN here, so that means over runs do not
+    // average arbitrary values.
+    let pick = |f: &Result<AstromFit>| {
+        f.as_ref().map_or((nan, nan), |f| {
+            let mut p = f.params;
+            for name in &f.unidentified {
+                match *name {
+                    "amplitude" => p.amplitude = f64::NAN,
+                    "beta" => p.beta = f64::NAN,
+                    "tau" => p.tau = f64::NAN,
+                    "m0" => p.m0 = f64::NAN,
+                    _ => p.m1 = f64::NAN,
+                }
+            }
+            (p, f.sigma)
+        })
+    };
     let ((fp, fs), (gp, gs)) = (pick(&fixed), pick(&free));
     let end = MassEnd {
         fixed: fp,
