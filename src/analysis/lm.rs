@@ -114,7 +114,12 @@ pub(crate) fn minimize(
     // the rest is well conditioned; their covariance is NaN and the others' covariance holds
     // them at their fitted values.
     let jf = free_cols(&j);
-    let mut kept: Vec<usize> = (0..nf).filter(|&c| jf.column(c).norm_squared() > 0.0).collect();
+    // A column below 1e-6 of the largest (in norm) moves the residuals a million times less per
+    // unit: with the parameters scaled to order one (logs, fractions, exponents), that is a
+    // parameter whose term has left the model (τ once β = 1), and its σ would be ~1e6 or more.
+    let norms: Vec<f64> = (0..nf).map(|c| jf.column(c).norm_squared()).collect();
+    let norm_max = norms.iter().copied().fold(0.0, f64::max);
+    let mut kept: Vec<usize> = (0..nf).filter(|&c| norms[c] > 1e-12 * norm_max && norms[c] > 0.0).collect();
     let ch = loop {
         if kept.is_empty() {
             bail!("fit: no parameter affects the residuals at the minimum");

@@ -275,8 +275,8 @@ const GL5: [(f64, f64); 5] = [
 ///   (Neyman); each later pass takes V_k = μ_k of the previous pass (Pearson), which removes the
 ///   low bias that Neyman weights give at small counts and lets empty bins count. The fit is
 ///   therefore close to the Poisson maximum-likelihood fit, and includes empty bins.
-/// * LM works in (ln A, β, τ, ln m̄0, ln m̄1), which keeps A, m̄0, m̄1 positive; steps with β outside
-///   [0, 1] are rejected. The covariance is mapped back to (A, β, τ, m̄0, m̄1).
+/// * LM works in (ln A, β, τ, u0, u1) with ln m̄ = c + w·tanh(u) (m̄ within three decades of the
+///   fitted masses), which keeps A, m̄0, m̄1 positive; steps with β outside [0, 1] are rejected. The covariance is mapped back to (A, β, τ, m̄0, m̄1).
 /// * `fix_tau = Some(τ)` holds τ at that value (5/3 in the seed), ignoring `start.tau`.
 pub fn fit_astrom(
     density: &MassDensity,
@@ -325,9 +325,21 @@ pub fn fit_astrom(
         }
     }
     let observed: Vec<f64> = used.iter().map(|&k| density.counts[k]).collect();
-    // μ_k and ∂μ_k/∂θ for θ = (ln A, β, τ, ln m̄0, ln m̄1).
+    // m̄0 and m̄1 live within three decades of the fitted masses: beyond, a cutoff or a scale no
+    // longer shapes F(m) over the data (and ln m̄0 ran to overflow when the data show no cutoff).
+    // They are fitted through ln m̄ = c + w·tanh(u), smooth and unbounded in u, so LM never stalls
+    // on a hard bound; near a bound ∂/∂u → 0 and the parameter is reported not identifiable.
+    let (ln_lo, ln_hi) = (
+        (used.iter().map(|&k| density.m_lo[k]).fold(f64::INFINITY, f64::min) * 1e-3).ln(),
+        (used.iter().map(|&k| density.m_hi[k]).fold(0.0, f64::max) * 1e3).ln(),
+    );
+    let (c, w) = (0.5 * (ln_lo + ln_hi), 0.5 * (ln_hi - ln_lo));
+    let to_u = |m: f64| ((m.ln() - c) / w).clamp(-0.999_999, 0.999_999).atanh();
+    let scale_of = |u: f64| ((c + w * u.tanh()).exp(), w * (1.0 - u.tanh().powi(2)));
+    // μ_k and ∂μ_k/∂θ for θ = (ln A, β, τ, u0, u1).
     let expected = |x: &[f64], mu: &mut [f64], dmu: &mut DMatrix<f64>| {
-        let (a, beta, tau, m0, m1) = (x[0].exp(), x[1], x[2], x[3].exp(), x[4].exp());
+        let ((m0, dm0), (m1, dm1)) = (scale_of(x[3]), scale_of(x[4]));
+        let (a, beta, tau) = (x[0].exp(), x[1], x[2]);
         for b in 0..nu {
             let mut s = [0.0; 6];
             for &(m, w) in &nodes[b * GL5.len()..(b + 1) * GL5.len()] {
@@ -338,8 +350,8 @@ pub fn fit_astrom(
                 s[1] += w * f; // ∂/∂ln A
                 s[2] += w * a * (e - p);
                 s[3] += -w * a * (1.0 - beta) * p * m.ln();
-                s[4] += w * a * (1.0 - beta) * p * m / m0;
-                s[5] += w * a * beta * e * m / m1;
+                s[4] += w * a * (1.0 - beta) * p * m / m0 * dm0;
+                s[5] += w * a * beta * e * m / m1 * dm1;
             }
             mu[b] = s[0];
             for i in 0..5 {
@@ -347,18 +359,9 @@ pub fn fit_astrom(
             }
         }
     };
-    let mut x = vec![p0.amplitude.ln(), p0.beta, p0.tau, p0.m0.ln(), p0.m1.ln()];
+    let mut x = vec![p0.amplitude.ln(), p0.beta, p0.tau, to_u(p0.m0), to_u(p0.m1)];
     let free = [true, true, fix_tau.is_none(), true, true];
-    // m̄0 and m̄1 stay within three decades of the fitted masses: beyond, a cutoff or a scale no
-    // longer shapes F(m) over the data, and letting it run on overflows exp (ln m̄0 → ∞ when the
-    // data show no cutoff). At the bound the parameter is flagged not identifiable, not fitted.
-    let (ln_lo, ln_hi) = (
-        (used.iter().map(|&k| density.m_lo[k]).fold(f64::INFINITY, f64::min) * 1e-3).ln(),
-        (used.iter().map(|&k| density.m_hi[k]).fold(0.0, f64::max) * 1e3).ln(),
-    );
-    let scale_ok = |v: f64| v >= ln_lo && v <= ln_hi;
-    let valid =
-        |x: &[f64]| (0.0..=1.0).contains(&x[1]) && x.iter().all(|v| v.is_finite()) && scale_ok(x[3]) && scale_ok(x[4]);
+    let valid = |x: &[f64]| (0.0..=1.0).contains(&x[1]) && x.iter().all(|v| v.is_finite());
     let mut variance: Vec<f64> = observed.iter().map(|&c| c.max(1.0)).collect();
     let mut mu = vec![0.0; nu];
     let mut dmu = DMatrix::zeros(nu, 5);
@@ -390,9 +393,10 @@ pub fn fit_astrom(
     }
     let res = result.expect("at least one pass");
     let chi2 = (0..nu).map(|b| (mu[b] - observed[b]).powi(2) / variance[b]).sum();
-    let params = AstromParams { amplitude: x[0].exp(), beta: x[1], tau: x[2], m0: x[3].exp(), m1: x[4].exp() };
-    // Natural = D·θ-covariance·D with D = diag(A, 1, 1, m̄0, m̄1) (d A = A d ln A).
-    let scale = [params.amplitude, 1.0, 1.0, params.m0, params.m1];
+    let ((m0, dm0), (m1, dm1)) = (scale_of(x[3]), scale_of(x[4]));
+    let params = AstromParams { amplitude: x[0].exp(), beta: x[1], tau: x[2], m0, m1 };
+    // Natural = D·θ-covariance·D with D = diag(A, 1, 1, m̄0·dln m̄0/du0, m̄1·dln m̄1/du1).
+    let scale = [params.amplitude, 1.0, 1.0, m0 * dm0, m1 * dm1];
     let mut covariance = [[0.0; 5]; 5];
     for i in 0..5 {
         for j in 0..5 {

@@ -192,7 +192,19 @@ pub fn write_mass_tables(
     let start = scaled_start(&density, &options.astrom_start_params());
     let fixed = fit_astrom(&density, &start, Some(5.0 / 3.0), &fit_options);
     let free_start = fixed.as_ref().map(|f| f.params).unwrap_or(start);
-    let free = fit_astrom(&density, &free_start, None, &fit_options);
+    let mut free = fit_astrom(&density, &free_start, None, &fit_options);
+    // The free model contains the τ = 5/3 one, so its minimum cannot lie above the fixed fit's
+    // χ²; a free fit that ends there has stalled (typically τ runs off once β → 1 empties the
+    // power-law term) and is reported as such, not as a fitted τ.
+    if let (Ok(g), Ok(f)) = (&free, &fixed)
+        && g.chi2 > f.chi2 * (1.0 + 1e-6)
+    {
+        free = Err(crate::analysis::error::AnalysisError(format!(
+            "fit: the free fit stalled at χ² = {:.4e}, above the τ = 5/3 fit's {:.4e} (τ = {:.3}, β = {:.6}): no τ \
+             is determined",
+            g.chi2, f.chi2, g.params.tau, g.params.beta
+        )));
+    }
     let mut t = Table::create_with_metadata(dir, &tables::ASTROM_FIT, &[(meta::OPTIONS, options.to_json())])?;
     for (name, fit) in [("tau_fixed", &fixed), ("tau_free", &free)] {
         push_fit(&mut t, name, fit)?;
