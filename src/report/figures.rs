@@ -800,7 +800,9 @@ pub fn header(s: &Study, dirs: &[PathBuf], out: &Path, modes: Option<&Path>) -> 
     md.push_str(
         "\nEvery ± and every error bar is one standard error of the mean over a point's \
          realizations (std/√n, the `_sem` columns of aggregate/points.parquet); with one \
-         realization there is none. Masses are normalised by the specimen mass.\n\n",
+         realization there is none. The exceptions are the Åström parameters τ and β (Fig. 8 \
+         and the tables): fits to each point's pooled F(m), ± their 1σ. Masses are normalised \
+         by the specimen mass.\n\n",
     );
     if let (Some(st), Some(v)) = (s.featured_static(), s.featured_vibrating()) {
         md.push_str(&format!(
@@ -819,8 +821,9 @@ pub fn tables(s: &Study) -> String {
         ("m_second", "M_2nd"),
         ("mean_mass", "M_2/M_1"),
         ("fragments", "N_f"),
-        ("astrom_free_tau", "τ (free)"),
-        ("astrom_fixed_beta", "β (τ=5/3)"),
+        // The Åström parameters of the fit to the point's pooled F(m), ± its 1σ (as in Fig. 8).
+        ("pooled:tau_free:tau", "τ (free, pooled)"),
+        ("pooled:tau_fixed:beta", "β (τ=5/3, pooled)"),
         ("initial_mechanical_j", "E_0 [J]"),
         ("plate_work_in_j", "W_in [J]"),
         ("dissipated_j", "E_diss [J]"),
