@@ -132,10 +132,10 @@ pub(crate) fn minimize(
         let eig = corr.clone().symmetric_eigen();
         let (weakest, &lambda_min) =
             eig.eigenvalues.iter().enumerate().min_by(|x, y| x.1.total_cmp(y.1)).expect("non-empty");
-        if lambda_min > 1e-12 * kept.len() as f64 {
-            if let Some(ch) = a.cholesky() {
-                break ch;
-            }
+        if lambda_min > 1e-12 * kept.len() as f64
+            && let Some(ch) = a.cholesky()
+        {
+            break ch;
         }
         let v = eig.eigenvectors.column(weakest);
         let drop = (0..kept.len()).max_by(|&x, &y| v[x].abs().total_cmp(&v[y].abs())).expect("non-empty");
