@@ -382,3 +382,37 @@ fn output_section_cadences_and_errors() {
     let e = Scene::from_toml(&with_output("recorders = [\"hdf5\"]"), "t").unwrap_err().to_string();
     assert!(e.contains("hdf5") && e.contains("mcap") && e.contains("rerun"), "{e}");
 }
+
+/// Recording under load (issue 8): realizations of a small sweep (three seeds of the tiny
+/// ball, beams breaking) each run through the real MCAP recorder beside a stage that sleeps on
+/// every message. Backpressure must slow the simulation, never drop a message: each recording
+/// holds exactly as many messages of each kind as were published, and the slow stage saw them all.
+#[test]
+fn realizations_with_a_slow_stage_record_every_message() {
+    let dir = std::env::temp_dir().join(format!("sonofrag-slow-sweep-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    for seed in [7, 8, 9] {
+        let text = SCENE.replace("seed = 7", &format!("seed = {seed}"));
+        let path = dir.join(format!("r{seed}.mcap"));
+        let counter = Arc::new(AtomicU64::new(0));
+        let stages: Vec<Box<dyn Stage>> = vec![
+            Box::new(McapRecorder::create(&path, McapOptions::default()).unwrap()),
+            Box::new(Slow(counter.clone())),
+        ];
+        // An energy and a plate sample every step: 800+ messages, at 0.3 ms each far more than
+        // the 64-message channel holds while the step takes microseconds.
+        let tap = SimulationTap { frame_interval_steps: 20, energy_interval_steps: 1, target_interval_steps: 1 };
+        let (_, _, report) = common::drive(&text, stages, tap, 400);
+        assert!(report.is_ok(), "{:?}", report.faults());
+        let recorded = replay::read_messages(&path).unwrap();
+        let total: u64 = report.published.values().sum();
+        assert_eq!(recorded.len() as u64, total, "seed {seed}: recording against published");
+        for (kind, &n) in &report.published {
+            let got = recorded.iter().filter(|m| m.kind() == *kind).count() as u64;
+            assert_eq!(got, n, "seed {seed}: {kind:?}");
+        }
+        assert!(total > 800, "seed {seed}: {total} messages");
+        assert_eq!(counter.load(Ordering::SeqCst), total, "seed {seed}: the slow stage saw every message");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}
