@@ -170,6 +170,20 @@ fn resume_says_why_it_cannot() {
     let o = Command::new(bin()).args(["resume", "--quiet"]).arg(&done).output().unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(!o.status.success() && err.contains("finished"), "{err}");
+    // A run whose process is alive: two writers would corrupt the folder.
+    let live = dir.join("live");
+    let long = write_scene(&dir, &small_breaking_scene("time_s = 30e-6", ""));
+    let mut child = start_or_resume(&long, &live);
+    let t0 = Instant::now();
+    while !live.join("run.status.json").is_file() {
+        assert!(t0.elapsed() < Duration::from_secs(30), "the run did not start");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    let o = Command::new(bin()).args(["resume", "--quiet"]).arg(&live).output().unwrap();
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("still running"), "{err}");
     // A damaged checkpoint: named, with what is wrong, never a panic.
     std::fs::write(done.join("checkpoint.bin"), b"SONOFRAG-RUN-CHECKPOINT\0garbage").unwrap();
     let status = std::fs::read_to_string(done.join("run.status.json")).unwrap();

@@ -541,6 +541,16 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<RunSummary, RunError> 
     if old_status.state == RunState::Finished {
         return Err(fail("the run has finished; there is nothing to resume".into()));
     }
+    // Two processes writing one folder would corrupt it: refuse while the run's process lives.
+    if old_status.state == RunState::Running && old_status.pid != std::process::id() {
+        let cmdline = std::fs::read(format!("/proc/{}/cmdline", old_status.pid)).unwrap_or_default();
+        if String::from_utf8_lossy(&cmdline).contains("sonofrag") {
+            return Err(fail(format!(
+                "its process {} is still running; stop it first (Ctrl-C leaves a checkpoint)",
+                old_status.pid
+            )));
+        }
+    }
     let ckpt = checkpoint::read(dir).map_err(|e| fail(e.to_string()))?.ok_or_else(|| {
         fail(format!(
             "no {} (the run stopped before its first checkpoint, or ran with output.checkpoint_interval_s = 0): \
