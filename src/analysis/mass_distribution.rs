@@ -238,6 +238,24 @@ pub struct AstromFit {
     pub iterations: usize,
 }
 
+/// The Åström parameters in the fit's order (A, β, τ, m̄0, m̄1), as named in `unidentified`.
+const PARAMETER_NAMES: [&str; 5] = ["amplitude", "beta", "tau", "m0", "m1"];
+
+impl AstromFit {
+    /// The parameters the data determine: those in `unidentified` are NaN, so that means over
+    /// runs do not average arbitrary values.
+    pub fn determined(&self) -> AstromParams {
+        let p = self.params;
+        let mut v = [p.amplitude, p.beta, p.tau, p.m0, p.m1];
+        for (k, name) in PARAMETER_NAMES.iter().enumerate() {
+            if self.unidentified.contains(name) {
+                v[k] = f64::NAN;
+            }
+        }
+        AstromParams { amplitude: v[0], beta: v[1], tau: v[2], m0: v[3], m1: v[4] }
+    }
+}
+
 /// Options of [`fit_astrom`].
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AstromFitOptions {
@@ -412,7 +430,7 @@ pub fn fit_astrom(
         sigma: AstromParams { amplitude: sd(0), beta: sd(1), tau: sd(2), m0: sd(3), m1: sd(4) },
         covariance,
         tau_fixed: fix_tau.is_some(),
-        unidentified: res.unidentified.iter().map(|&i| ["amplitude", "beta", "tau", "m0", "m1"][i]).collect(),
+        unidentified: res.unidentified.iter().map(|&i| PARAMETER_NAMES[i]).collect(),
         chi2,
         dof: nu - n_free,
         bins_used: nu,
@@ -421,15 +439,28 @@ pub fn fit_astrom(
 }
 
 /// The seed's two fits: τ fixed at 5/3 (the 3D branching–merging value), then τ free, starting
-/// from the fixed-τ result.
+/// from the fixed-τ result (or from `start` when that failed). Each result stands on its own, so
+/// a failure of one keeps the other. The free model contains the τ = 5/3 one, so its minimum
+/// cannot lie above the fixed fit's χ²; a free fit that ends there has stalled (typically τ runs
+/// off once β → 1 empties the power-law term) and is an error, not a fitted τ.
 pub fn fit_astrom_fixed_and_free(
     density: &MassDensity,
     start: &AstromParams,
     options: &AstromFitOptions,
-) -> Result<(AstromFit, AstromFit)> {
-    let fixed = fit_astrom(density, start, Some(5.0 / 3.0), options)?;
-    let free = fit_astrom(density, &fixed.params, None, options)?;
-    Ok((fixed, free))
+) -> (Result<AstromFit>, Result<AstromFit>) {
+    let fixed = fit_astrom(density, start, Some(5.0 / 3.0), options);
+    let free_start = fixed.as_ref().map_or(*start, |f| f.params);
+    let mut free = fit_astrom(density, &free_start, None, options);
+    if let (Ok(g), Ok(f)) = (&free, &fixed)
+        && g.chi2 > f.chi2 * (1.0 + 1e-6)
+    {
+        free = Err(super::error::AnalysisError(format!(
+            "fit: the free fit stalled at χ² = {:.4e}, above the τ = 5/3 fit's {:.4e} (τ = {:.3}, β = {:.6}): no τ \
+             is determined",
+            g.chi2, f.chi2, g.params.tau, g.params.beta
+        )));
+    }
+    (fixed, free)
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -711,7 +742,8 @@ mod tests {
         }
         let d = h.density(Normalisation::PerRealization).unwrap();
         let start = AstromParams { amplitude: 2.0 * p.amplitude, beta: 0.9, tau: 1.5, m0: 0.01, m1: 0.15 };
-        let (fixed, free) = fit_astrom_fixed_and_free(&d, &start, &AstromFitOptions::default()).unwrap();
+        let (fixed, free) = fit_astrom_fixed_and_free(&d, &start, &AstromFitOptions::default());
+        let (fixed, free) = (fixed.unwrap(), free.unwrap());
         for f in [&fixed, &free] {
             let (q, s) = (f.params, f.sigma);
             for (name, got, sd, want) in [

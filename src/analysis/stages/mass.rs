@@ -17,8 +17,8 @@ use super::{AnalysisOptions, MassEnd, Pen, close, need_topology};
 use crate::analysis::error::{AnalysisError, Result, bail};
 use crate::analysis::fragments::FragmentTracker;
 use crate::analysis::mass_distribution::{
-    AstromFit, AstromFitOptions, AstromParams, LogBins, MassDensity, MassHistogram, fit_astrom, fit_weibull_q3,
-    q3_distribution,
+    AstromFit, AstromFitOptions, AstromParams, LogBins, MassDensity, MassHistogram, fit_astrom_fixed_and_free,
+    fit_weibull_q3, q3_distribution,
 };
 use crate::analysis::tables::{self, meta};
 use crate::bus::{Message, Topology};
@@ -184,27 +184,12 @@ pub fn write_mass_tables(
     }
     files.push(close(t)?);
 
-    // Åström fits: τ fixed at 5/3, then free from the fixed result (fit_astrom_fixed_and_free,
-    // unrolled so that a failure of one is recorded without losing the other).
+    // Åström fits: τ fixed at 5/3, then free (each recorded with its own status).
     // edges[0] is the smallest one-particle mass fraction (accumulate_fragment_masses).
     let m_lo = options.astrom_fit_m_min.max(options.astrom_fit_min_particles * hist.bins.edges[0]);
     let fit_options = AstromFitOptions { m_lo, m_hi: options.astrom_fit_m_max, ..Default::default() };
     let start = scaled_start(&density, &options.astrom_start_params());
-    let fixed = fit_astrom(&density, &start, Some(5.0 / 3.0), &fit_options);
-    let free_start = fixed.as_ref().map(|f| f.params).unwrap_or(start);
-    let mut free = fit_astrom(&density, &free_start, None, &fit_options);
-    // The free model contains the τ = 5/3 one, so its minimum cannot lie above the fixed fit's
-    // χ²; a free fit that ends there has stalled (typically τ runs off once β → 1 empties the
-    // power-law term) and is reported as such, not as a fitted τ.
-    if let (Ok(g), Ok(f)) = (&free, &fixed)
-        && g.chi2 > f.chi2 * (1.0 + 1e-6)
-    {
-        free = Err(crate::analysis::error::AnalysisError(format!(
-            "fit: the free fit stalled at χ² = {:.4e}, above the τ = 5/3 fit's {:.4e} (τ = {:.3}, β = {:.6}): no τ \
-             is determined",
-            g.chi2, f.chi2, g.params.tau, g.params.beta
-        )));
-    }
+    let (fixed, free) = fit_astrom_fixed_and_free(&density, &start, &fit_options);
     let mut t = Table::create_with_metadata(dir, &tables::ASTROM_FIT, &[(meta::OPTIONS, options.to_json())])?;
     for (name, fit) in [("tau_fixed", &fixed), ("tau_free", &free)] {
         push_fit(&mut t, name, fit)?;
@@ -237,24 +222,7 @@ pub fn write_mass_tables(
     files.push(close(t)?);
 
     let nan = AstromParams { amplitude: f64::NAN, beta: f64::NAN, tau: f64::NAN, m0: f64::NAN, m1: f64::NAN };
-    // The run summary keeps only what the data determine: a parameter the fit flags as not
-    // identifiable (its σ is NaN in astrom_fit) is NaN here, so that means over runs do not
-    // average arbitrary values.
-    let pick = |f: &Result<AstromFit>| {
-        f.as_ref().map_or((nan, nan), |f| {
-            let mut p = f.params;
-            for name in &f.unidentified {
-                match *name {
-                    "amplitude" => p.amplitude = f64::NAN,
-                    "beta" => p.beta = f64::NAN,
-                    "tau" => p.tau = f64::NAN,
-                    "m0" => p.m0 = f64::NAN,
-                    _ => p.m1 = f64::NAN,
-                }
-            }
-            (p, f.sigma)
-        })
-    };
+    let pick = |f: &Result<AstromFit>| f.as_ref().map_or((nan, nan), |f| (f.determined(), f.sigma));
     let ((fp, fs), (gp, gs)) = (pick(&fixed), pick(&free));
     let end = MassEnd {
         fixed: fp,
