@@ -22,6 +22,8 @@ use serde::{Deserialize, Serialize};
 use crate::engine::energy::Energies;
 
 const MAGIC: &[u8; 24] = b"SONOFRAG-RUN-CHECKPOINT\0";
+/// `Header::format` of this version.
+pub const FORMAT: &str = "sonofrag-run-checkpoint-v1";
 const VERSION: u32 = 1;
 /// The checkpoint file in a run's output folder.
 pub const FILE: &str = "checkpoint.bin";
@@ -42,7 +44,7 @@ pub struct Stages {
 /// The run-level part of a checkpoint.
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct Header {
-    /// `sonofrag-run-checkpoint-v1`.
+    /// [`FORMAT`].
     pub format: String,
     pub program_version: String,
     /// Steps done and the simulated time \[s] at the checkpoint.
@@ -157,8 +159,8 @@ pub fn parse(bytes: &[u8]) -> Result<Checkpoint, String> {
     let header_end = fixed + header_len as usize;
     let header: Header =
         serde_json::from_slice(&body[fixed..header_end]).map_err(|e| format!("header does not parse: {e}"))?;
-    if header.format != "sonofrag-run-checkpoint-v1" {
-        return Err(format!("header format {:?}, expected \"sonofrag-run-checkpoint-v1\"", header.format));
+    if header.format != FORMAT {
+        return Err(format!("header format {:?}, expected {FORMAT:?}", header.format));
     }
     let engine_len = u64_at(header_end)?;
     let engine_start = header_end + 8;
@@ -177,7 +179,7 @@ mod tests {
 
     fn header() -> Header {
         Header {
-            format: "sonofrag-run-checkpoint-v1".into(),
+            format: FORMAT.into(),
             program_version: "test".into(),
             step: 12,
             time_s: 3.6e-8,

@@ -464,16 +464,7 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
             let mut stages = stages(&selection, dir)?;
             if scene.output.checkpoint_interval_s > 0.0 {
                 let (j, private) = journal_stage(&selection, dir, &mut stages)?;
-                journal = Some(JournalInfo {
-                    path: j,
-                    private,
-                    stages: checkpoint::Stages {
-                        mcap: selection.mcap,
-                        parquet: selection.parquet,
-                        rerun: selection.rerun,
-                        analysis: selection.analysis.clone(),
-                    },
-                });
+                journal = Some(JournalInfo { path: j, private, stages: checkpoint::Stages::of(&selection) });
             }
             stages
         }
@@ -518,6 +509,30 @@ struct LoopState {
     energies_start: Energies,
     /// Wall time of earlier attempts of this run (before a resume) \[s].
     wall_before_s: f64,
+}
+
+impl checkpoint::Stages {
+    /// The stages of `selection`, as a checkpoint records them (a live viewer is not resumed).
+    fn of(selection: &OutputSelection) -> Self {
+        Self {
+            mcap: selection.mcap,
+            parquet: selection.parquet,
+            rerun: selection.rerun,
+            analysis: selection.analysis.clone(),
+        }
+    }
+
+    /// The selection that rebuilds these stages.
+    fn selection(&self) -> OutputSelection {
+        OutputSelection {
+            mcap: self.mcap,
+            parquet: self.parquet,
+            rerun: self.rerun,
+            viewer: Viewer::None,
+            mcap_options: McapOptions::default(),
+            analysis: self.analysis.clone(),
+        }
+    }
 }
 
 /// The journal of a checkpointed run and the stages it fed.
@@ -597,14 +612,7 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<RunSummary, RunError> 
     }
     prefix.truncate(needed);
 
-    let selection = OutputSelection {
-        mcap: h.stages.mcap,
-        parquet: h.stages.parquet,
-        rerun: h.stages.rerun,
-        viewer: Viewer::None,
-        mcap_options: McapOptions::default(),
-        analysis: h.stages.analysis.clone(),
-    };
+    let selection = h.stages.selection();
     let status = RunStatus::running(&scene, &selection);
     status.write(dir)?;
     let mut stages = stages(&selection, dir)?;
@@ -659,22 +667,27 @@ fn drive(
     };
     let LoopState { mut broken, mut last_break_s, energies_start, wall_before_s } = state;
     let checkpoint_steps = if journal.is_some() { scene.output.checkpoint_interval_steps(dt) } else { 0 };
+    // The scene as run, written into every checkpoint (it does not change during the run).
+    let scene_toml = match journal.as_ref().map(|_| toml::to_string(scene)) {
+        Some(Err(e)) => {
+            eprintln!("warning: no checkpoints: scene → TOML: {e}");
+            None
+        }
+        other => other.and_then(Result::ok),
+    };
     // Writes a checkpoint of the run as it stands after a whole loop iteration.
     let write_checkpoint = |publisher: &mut Publisher, sim: &Simulation, broken: usize, last_break_s: Option<f64>| {
-        let (Some(dir), Some(j)) = (&options.out_dir, &journal) else { return };
+        let (Some(dir), Some(j), Some(scene_toml)) = (&options.out_dir, &journal, &scene_toml) else { return };
         if let Err(e) = publisher.sync() {
             eprintln!("warning: no checkpoint at step {}: a stage failed ({e})", sim.step);
             return;
         }
         let header = checkpoint::Header {
-            format: "sonofrag-run-checkpoint-v1".into(),
+            format: checkpoint::FORMAT.into(),
             program_version: PROGRAM_VERSION.into(),
             step: sim.step,
             time_s: sim.time_s,
-            scene_toml: match toml::to_string(scene) {
-                Ok(t) => t,
-                Err(e) => return eprintln!("warning: no checkpoint: scene → TOML: {e}"),
-            },
+            scene_toml: scene_toml.clone(),
             base_dir: std::path::absolute(&scene.base_dir).unwrap_or_else(|_| scene.base_dir.clone()),
             run_start_scene_toml: options.scene_toml.clone(),
             stages: j.stages.clone(),
