@@ -176,8 +176,28 @@ fn torsional_stiffness_is_gj_over_l() {
 
 #[test]
 fn bending_stiffness_matches_hermite_element() {
-    let c = closed();
-    let s = section(6.0);
+    bending_stiffness_matches_closed_form(0.0);
+}
+
+/// The shear-flexible element against the Timoshenko beam stiffness (Przemieniecki, Theory of
+/// Matrix Structural Analysis, 1968, §5.4; model.md §2.2): with Φ = 12EI/(κGAL²) the terms
+/// 12EI/L³, 6EI/L², 4EI/L and 2EI/L become 12EI/((1+Φ)L³), 6EI/((1+Φ)L²), (4+Φ)EI/((1+Φ)L) and
+/// (2−Φ)EI/((1+Φ)L). Φ = 1 is the printed shear force of [C08] Eq. 3 in a balanced element;
+/// Φ = 0.83 the Table I beam's own Timoshenko value (G = E, κ = 0.9); Φ = 3 makes the far-end
+/// coefficient negative.
+#[test]
+fn shear_flexible_bending_stiffness_matches_timoshenko_element() {
+    for phi in [1.0, 0.83, 3.0] {
+        bending_stiffness_matches_closed_form(phi);
+    }
+}
+
+fn bending_stiffness_matches_closed_form(phi: f64) {
+    let c0 = closed();
+    let f = 1.0 / (1.0 + phi);
+    let c =
+        Closed { k12: c0.k12 * f, k6: c0.k6 * f, k4: c0.ei_l * (4.0 + phi) * f, k2: c0.ei_l * (2.0 - phi) * f, ..c0 };
+    let s = section(6.0).with_shear_flexibility(phi);
     let b = Bond::canonical();
     let (ri, rj) = (Vec3::zeros(), Vec3::new(L, 0.0, 0.0));
     let theta = 1e-7;
@@ -197,7 +217,11 @@ fn bending_stiffness_matches_hermite_element() {
         let f_i = -load.force_j;
         for (what, got, want) in [("T_i", load.torque[0], ti), ("T_j", load.torque[1], tj), ("F_i", f_i, fi)] {
             let err = (got / theta - want).norm() / want.norm();
-            println!("bending {name}: {what}/θ = {:?}, closed form {:?}, rel err {err:.2e}", got / theta, want);
+            println!(
+                "Φ = {phi}, bending {name}: {what}/θ = {:?}, closed form {:?}, rel err {err:.2e}",
+                got / theta,
+                want
+            );
             assert!(err < STIFFNESS_TOL, "{name}: {what}");
         }
         // The shear pair: F_j = −F_i exactly (the struct stores one force, so this is by construction).
@@ -253,10 +277,11 @@ fn moment_sum(load: &BeamLoad, ri: &Vec3, rj: &Vec3) -> (Vec3, f64) {
 
 #[test]
 fn forces_and_moments_balance_for_random_deformations() {
-    let s = section(6.0);
     let mut rng = ChaCha8Rng::seed_from_u64(20080502);
     let mut worst = 0.0f64;
-    for _ in 0..2000 {
+    // Euler–Bernoulli and two shear-flexible elements (a + b = s holds for every Φ).
+    for k in 0..2000 {
+        let s = section(6.0).with_shear_flexibility([0.0, 1.0, 0.83][k % 3]);
         let cfg = random_config(&mut rng, 0.05, 1e-3);
         let load = cfg.bond.load(&s, &cfg.ri, &cfg.rj, &cfg.qi, &cfg.qj);
         // ΣF: F_i = −F_j is how the engine stores the pair; check it survives the gather's sign.
@@ -333,10 +358,14 @@ fn planar_bending_and_stretch_are_the_exact_gradient_of_the_energy() {
     // the position steps h = 1e-8·L: ~1e-16·θ·L/h ≈ 1e-9 (measured worst 6e-9). A wrong shear
     // or moment factor would show as an O(1) mismatch. The same holds in the x–z plane
     // (reference ŷ normal to it).
-    let s = section(6.0);
+    // The shear-flexible element (Φ = 1) has the energy EI/L·(½a(θ_i² + θ_j²) + b·θ_iθ_j) with
+    // its own a, b, and must be its exact gradient too.
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut worst = 0.0f64;
-    for plane_normal in [Vec3::z(), Vec3::y()] {
+    for (plane_normal, s) in [Vec3::z(), Vec3::y()]
+        .into_iter()
+        .flat_map(|n| [(n, section(6.0)), (n, section(6.0).with_shear_flexibility(1.0))])
+    {
         let in_plane = plane_normal.cross(&Vec3::x());
         for _ in 0..50 {
             let bond = Bond::canonical();

@@ -10,8 +10,15 @@ use sonofrag::engine::simulation::Simulation;
 /// A lattice ball of about 1200 particles with random velocities and spins; contacts
 /// between unbonded neighbours on, no damping, friction, failure or plate.
 fn cluster(scheme: &str) -> Simulation {
+    cluster_with(scheme, "")
+}
+
+/// `cluster` with extra `[material]` lines.
+fn cluster_with(scheme: &str, material: &str) -> Simulation {
     let mut b = common::built(&format!(
         r#"
+        [material]
+        {material}
         [particles.lattice_ball]
         diameter_m = 7e-3
         spacing_m = 0.5e-3
@@ -97,4 +104,28 @@ fn verlet_energy_stays_bounded_without_drift() {
     assert!((p1 - p0).norm() < 1e-12 * scale, "Δp = {:e}", (p1 - p0).norm());
     let l_scale = scale * 3.5e-3;
     assert!((l1 - l0).norm() < 1e-12 * l_scale, "ΔL = {:e} of {:e}", (l1 - l0).norm(), l_scale);
+}
+
+#[test]
+fn a_shear_flexible_beam_conserves_both_momenta_and_the_printed_prefactor_does_not() {
+    // The Timoshenko element with Φ = 1 has the printed shear force 3EI/L² and end moments that
+    // balance it (tests/beam_single.rs), so under Verlet both momenta keep to round-off, as for
+    // Euler–Bernoulli above (1e-12 of the scales), and the energy stays bounded (same 1e-3 as
+    // above: the element's strain energy is its potential in the same sense as EB's, model.md
+    // §2.2). The printed law with moments of EB (prefactor 3) puts a net moment −3EI/L·(φ_i + φ_j)
+    // on every bent beam: the angular momentum then wanders by far more than round-off; 1e-9
+    // is three orders above the bound of the balanced law and still far below what it shows.
+    let steps = 2_000;
+    let mut sim = cluster_with("verlet", "beam_shear_flexibility = 1.0");
+    let (errors, [(p0, l0), (p1, l1)], scale) = run(&mut sim, steps, 100);
+    let worst = errors.iter().fold(0.0f64, |a, e| a.max(e.abs()));
+    assert!(worst < 1e-3, "Φ = 1: largest relative energy error {worst:e}");
+    assert!((p1 - p0).norm() < 1e-12 * scale, "Φ = 1: Δp = {:e}", (p1 - p0).norm());
+    let l_scale = scale * 3.5e-3;
+    assert!((l1 - l0).norm() < 1e-12 * l_scale, "Φ = 1: ΔL = {:e} of {:e}", (l1 - l0).norm(), l_scale);
+    let mut printed = cluster_with("verlet", "beam_shear_prefactor = 3.0");
+    let (_, [(_, l0), (_, l1)], scale) = run(&mut printed, steps, 100);
+    let dl = (l1 - l0).norm() / (scale * 3.5e-3);
+    println!("ΔL/scale: printed prefactor 3 {dl:e}");
+    assert!(dl > 1e-9, "the printed prefactor 3 should not conserve angular momentum: {dl:e}");
 }

@@ -104,14 +104,14 @@ fn random_displacement(rng: &mut ChaCha8Rng, n: usize, length: f64, angle: f64) 
 }
 
 /// K·u against the central difference of the engine's beam loads, −(f(+u) − f(−u))/2, for
-/// both shear prefactors. Tolerance: with translations ≈ 10⁻⁵·l and rotations ≈ 10⁻⁵ rad the
+/// both shear prefactors and a shear-flexible (Φ = 1) section. Tolerance: with translations ≈ 10⁻⁵·l and rotations ≈ 10⁻⁵ rad the
 /// central difference leaves the cubic terms, relative ≈ (10⁻⁵)² = 10⁻¹⁰, and round-off in the
 /// strain (l − l0)/l0, relative ≈ 10⁻¹⁶/10⁻⁵ = 10⁻¹¹; 10⁻⁷ leaves three orders of margin and is
 /// far below the 50 % a wrong shear prefactor (6 vs 3) or a lost coupling block would make.
 #[test]
 fn stiffness_is_the_engine_beam_law_linearised() {
-    for s in [6.0, 3.0] {
-        let sec = section(s);
+    for (s, phi) in [(6.0, 0.0), (3.0, 0.0), (6.0, 1.0)] {
+        let sec = section(s).with_shear_flexibility(phi);
         let (p, b) = cluster(11, 6, 1.2e-3, 0.9e-3);
         assert!(b.len() >= 6, "the cluster has {} beams", b.len());
         let mut rng = ChaCha8Rng::seed_from_u64(5);
@@ -141,10 +141,10 @@ fn stiffness_is_the_engine_beam_law_linearised() {
             let ks_u = system.mul(&u);
             let quad = |v: &[f64]| v.iter().zip(&u).map(|(x, y)| x * y).sum::<f64>();
             assert!((quad(&ks_u) - quad(&ku)).abs() <= 1e-10 * quad(&ku).abs(), "s = {s}: uᵀKu differs");
-            if s == 6.0 {
+            if sec.is_moment_balanced() {
                 let diff: Vec<f64> = ks_u.iter().zip(&ku).map(|(x, y)| x - y).collect();
                 assert!(norm(&diff) <= 1e-12 * norm(&ku), "assembled K·u differs from the beam blocks");
-                assert!(system.asymmetry < 1e-14, "s = 6 must be symmetric: {}", system.asymmetry);
+                assert!(system.asymmetry < 1e-14, "s = {s}, Φ = {phi} must be symmetric: {}", system.asymmetry);
             } else {
                 // The printed law is not symmetric (model.md §2.2): the force rows carry 3, the
                 // torque rows 6. Its symmetric part is indefinite (one beam: b·[[6, −4.5, −4.5],
@@ -204,6 +204,8 @@ fn free_free_chain_matches_rod_and_euler_bernoulli_beam() {
         bending_rigidity_n_m2: ei,
         torsional_rigidity_n_m2: gj,
         shear_prefactor: 6.0,
+        moment_near: 4.0,
+        moment_far: 2.0,
     };
     let system = stiffness::assemble(&p, &b, &sec);
     let eigen = solve::lowest(&system, &p.pos, 30, 1e-12).unwrap();

@@ -84,6 +84,26 @@ fn a_poisson_ratio_of_a_half_or_more_is_refused() {
 }
 
 #[test]
+fn a_negative_shear_flexibility_or_one_beside_the_printed_prefactor_is_refused() {
+    let text = with("material", "beam_shear_flexibility = -0.5");
+    assert_names(
+        &errors(&text),
+        "material.beam_shear_flexibility",
+        line_of(&text, "beam_shear_flex"),
+        &["-0.5", "≥ 0"],
+    );
+    // Φ scales the energy-consistent prefactor 6; beside the printed 3 it would mean neither reading.
+    let text = with("material", "beam_shear_flexibility = 1.0\nbeam_shear_prefactor = 3.0");
+    assert_names(
+        &errors(&text),
+        "material.beam_shear_flexibility",
+        line_of(&text, "beam_shear_flex"),
+        &["= 1:", "beam_shear_prefactor is not 6"],
+    );
+    build(&Scene::from_toml(&with("material", "beam_shear_flexibility = 2.05"), "ok.toml").unwrap()).unwrap();
+}
+
+#[test]
 fn a_weibull_shape_of_zero_is_refused() {
     let text = with("failure", "weibull_shape = 0.0");
     assert_names(&errors(&text), "failure.weibull_shape", line_of(&text, "weibull_shape"), &["= 0:", "> 0"]);

@@ -6,10 +6,15 @@
 //! reads, frame-free,
 //!
 //!   F_i = s·EI/(l0·l) · x̂ × (φ_i + φ_j),   F_j = −F_i + (axial)
-//!   T_i = −EI/l0 · (4φ_i + 2φ_j) + GJ/l0 · Δθˣ x̂
-//!   T_j = −EI/l0 · (2φ_i + 4φ_j) − GJ/l0 · Δθˣ x̂
+//!   T_i = −EI/l0 · (a·φ_i + b·φ_j) + GJ/l0 · Δθˣ x̂
+//!   T_j = −EI/l0 · (b·φ_i + a·φ_j) − GJ/l0 · Δθˣ x̂
 //!
-//! where s is the shear prefactor: 6 is the energy-consistent value (Σ moments then vanish
+//! with (a, b, s) = (4, 2, 6) for the Euler–Bernoulli element. A shear-flexible (Timoshenko)
+//! element with Φ = 12EI/(κGAL²) has (a, b, s) = ((4+Φ)/(1+Φ), (2−Φ)/(1+Φ), 6/(1+Φ)) (model.md
+//! §2.2); Φ = 1 gives s = 3, [C08] Eq. 3's printed shear force, in an element that keeps moment
+//! balance (a + b = s), see docs/decisions.md "Calibration".
+//!
+//! where s is the shear prefactor: 6 (Φ = 0) is the energy-consistent value (Σ moments then vanish
 //! exactly, and for deformation in one plane the strain energy below is the exact potential of
 //! these forces), 3 is [C08] Eq. 3 as printed. Out of plane, rotating one end about the chord
 //! changes φ_i·φ_j, a term of second order in the angles that the small-angle law of §2.2 leaves
@@ -29,8 +34,13 @@ pub struct BeamSection {
     pub bending_rigidity_n_m2: f64,
     /// G_b·J \[N·m²].
     pub torsional_rigidity_n_m2: f64,
-    /// Shear-force prefactor s (6 energy-consistent, 3 as printed in [C08] Eq. 3).
+    /// Shear-force prefactor s: 6 for Euler–Bernoulli, 3 as printed in [C08] Eq. 3, 6/(1+Φ) for a
+    /// shear-flexible element.
     pub shear_prefactor: f64,
+    /// End-moment coefficients a (own end) and b (far end): T_i = −EI/l0·(a·φ_i + b·φ_j).
+    /// (4, 2) for Euler–Bernoulli; ((4+Φ)/(1+Φ), (2−Φ)/(1+Φ)) with shear flexibility Φ.
+    pub moment_near: f64,
+    pub moment_far: f64,
 }
 
 impl BeamSection {
@@ -45,7 +55,29 @@ impl BeamSection {
             bending_rigidity_n_m2: youngs_modulus_pa * second_moment,
             torsional_rigidity_n_m2: shear_modulus_pa * polar_moment,
             shear_prefactor,
+            moment_near: 4.0,
+            moment_far: 2.0,
         }
+    }
+
+    /// The same section with the shear flexibility Φ = 12EI/(κGAL²) of a Timoshenko element
+    /// (model.md §2.2), one Φ for all beams. It scales the shear prefactor by 1/(1+Φ) and sets
+    /// the end-moment coefficients, so a balanced section (s = 6) stays balanced; Φ = 0 changes
+    /// nothing.
+    pub fn with_shear_flexibility(self, phi: f64) -> Self {
+        let inv = 1.0 / (1.0 + phi);
+        Self {
+            shear_prefactor: self.shear_prefactor * inv,
+            moment_near: (4.0 + phi) * inv,
+            moment_far: (2.0 - phi) * inv,
+            ..self
+        }
+    }
+
+    /// Whether the end moments balance the shear couple, a + b = s: then Σ moments vanish, angular
+    /// momentum is conserved and the linearised law is symmetric (model.md §2.2).
+    pub fn is_moment_balanced(&self) -> bool {
+        (self.moment_near + self.moment_far - self.shear_prefactor).abs() <= 1e-12 * self.shear_prefactor.abs()
     }
 }
 
@@ -181,17 +213,22 @@ pub fn load(section: &BeamSection, def: &BeamDeformation, rest_length_m: f64) ->
     let twist = x * (gj_l * def.twist_rad);
     BeamLoad {
         force_j: axial_j - shear_i,
-        torque: [(pi * 4.0 + pj * 2.0) * (-ei_l) + twist, (pi * 2.0 + pj * 4.0) * (-ei_l) - twist],
+        torque: [
+            (pi * section.moment_near + pj * section.moment_far) * (-ei_l) + twist,
+            (pi * section.moment_far + pj * section.moment_near) * (-ei_l) - twist,
+        ],
     }
 }
 
-/// Strain energy of one beam \[J] (§2.2): ½EA·l0·ε² + ½GJ/l0·Δθˣ² + 2EI/l0·(|φ_i|² + φ_i·φ_j + |φ_j|²).
+/// Strain energy of one beam \[J] (§2.2): ½EA·l0·ε² + ½GJ/l0·Δθˣ² + EI/l0·(½a(|φ_i|² + |φ_j|²) + b·φ_i·φ_j),
+/// which is 2EI/l0·(|φ_i|² + φ_i·φ_j + |φ_j|²) for Euler–Bernoulli (a, b) = (4, 2).
 #[inline]
 pub fn strain_energy(section: &BeamSection, def: &BeamDeformation, rest_length_m: f64) -> f64 {
     let [pi, pj] = def.phi;
     0.5 * section.axial_rigidity_n * rest_length_m * def.strain * def.strain
         + 0.5 * section.torsional_rigidity_n_m2 / rest_length_m * def.twist_rad * def.twist_rad
-        + 2.0 * section.bending_rigidity_n_m2 / rest_length_m * (pi.norm_squared() + pi.dot(&pj) + pj.norm_squared())
+        + section.bending_rigidity_n_m2 / rest_length_m
+            * (0.5 * section.moment_near * (pi.norm_squared() + pj.norm_squared()) + section.moment_far * pi.dot(&pj))
 }
 
 /// How compression enters the strain term of the failure rule (model.md §3, §11.4).

@@ -33,8 +33,8 @@ pub fn max_angular_frequency(physics: &Physics, particles: &Particles, beams: &B
                 let ei = s.bending_rigidity_n_m2;
                 let k_t = (s.axial_rigidity_n / l).max(2.0 * s.shear_prefactor * ei / l.powi(3));
                 let k_c = s.shear_prefactor * ei / (l * l);
-                let k_r = (s.torsional_rigidity_n_m2 / l).max(4.0 * ei / l);
-                let k_r_other = (s.torsional_rigidity_n_m2 / l).max(2.0 * ei / l);
+                let k_r = (s.torsional_rigidity_n_m2 / l).max(s.moment_near * ei / l);
+                let k_r_other = (s.torsional_rigidity_n_m2 / l).max(s.moment_far.abs() * ei / l);
                 row_t += k_t / m + k_t / (m * mq).sqrt() + k_c / (m * inertia).sqrt() + k_c / (m * iq).sqrt();
                 row_r += k_r / inertia
                     + k_r_other / (inertia * iq).sqrt()

@@ -192,14 +192,15 @@ pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
             ),
         ));
     }
-    if loaded.section.shear_prefactor != 6.0 {
-        // With s ≠ 6 the force rows of K carry s and the torque rows 6 (stiffness.rs): K is not
+    if !loaded.section.is_moment_balanced() {
+        // With s ≠ α + β the force rows of K carry s and the torque rows α + β (stiffness.rs): K is not
         // symmetric, the dynamics are not conservative, and the symmetric part is indefinite
         // (tests/modes.rs), so there is no real symmetric eigenproblem to solve.
         return Err(ModesError::invalid(
             "material.beam_shear_prefactor",
             loaded.section.shear_prefactor,
-            "6, the energy-consistent beam law: with another prefactor the linearised law is not symmetric \
+            "6, the energy-consistent beam law (with any material.beam_shear_flexibility): with another \
+             prefactor the linearised law is not symmetric \
              and its symmetric part is indefinite (a non-symmetric eigensolver is not implemented)",
         ));
     }

@@ -17,13 +17,15 @@
 //! Into `beam::load` (s the shear prefactor, b = EI/l, c = s·EI/l², g = GJ/l, a = EA/l):
 //!
 //!   F_i = −F_j = a QΔ + c S(θ_i + θ_j) + (2c/l) PΔ
-//!   T_i = −b(4Pθ_i + 2Pθ_j) + (6b/l) SΔ + g Q(θ_j − θ_i)
-//!   T_j = −b(2Pθ_i + 4Pθ_j) + (6b/l) SΔ − g Q(θ_j − θ_i)
+//!   T_i = −b(αPθ_i + βPθ_j) + ((α+β)b/l) SΔ + g Q(θ_j − θ_i)
+//!   T_j = −b(βPθ_i + αPθ_j) + ((α+β)b/l) SΔ − g Q(θ_j − θ_i)
 //!
-//! The force rows carry s, the torque rows carry 6 (from 4 + 2), so K is symmetric only for the
-//! energy-consistent s = 6; with the printed s = 3 the translation–rotation blocks differ by the
-//! factor 2 (the missing moment balance of model.md §2.2). tests/modes.rs checks K·u against a
-//! central difference of `beam::deformation` + `beam::load` for both prefactors.
+//! with (α, β) the section's end-moment coefficients, (4, 2) for Euler–Bernoulli. The force rows
+//! carry s, the torque rows α + β, so K is symmetric only for a moment-balanced section,
+//! s = α + β (Euler–Bernoulli s = 6, or any shear flexibility Φ); with the printed s = 3 and
+//! (4, 2) the translation–rotation blocks differ by the factor 2 (the missing moment balance of
+//! model.md §2.2). tests/modes.rs checks K·u against a central difference of `beam::deformation`
+//! + `beam::load` for both prefactors and for a shear-flexible section.
 //!
 //! Only beams enter: contacts are not linearised (pair contacts between bonded particles and the
 //! plate are off at rest; docs/decisions.md "Decisions: eigenmodes").
@@ -50,9 +52,9 @@ pub fn beam_block(section: &BeamSection, axis: &Vec3, l: f64) -> BeamBlock {
     // K = −∂(F_i, T_i, F_j, T_j)/∂(δ_i, θ_i, δ_j, θ_j), block by block from the formulas above.
     let ftr = q * a + p * (2.0 * c / l); // force from translation
     let frot = s * c; // force from rotation
-    let ttr = s * (6.0 * b / l); // torque from translation
-    let tdiag = p * (4.0 * b) + q * g;
-    let toff = p * (2.0 * b) - q * g;
+    let ttr = s * ((section.moment_near + section.moment_far) * b / l); // torque from translation
+    let tdiag = p * (section.moment_near * b) + q * g;
+    let toff = p * (section.moment_far * b) - q * g;
     let blocks: [[Mat3; 4]; 4] =
         [[ftr, -frot, -ftr, -frot], [ttr, tdiag, -ttr, toff], [-ftr, frot, ftr, frot], [ttr, toff, -ttr, tdiag]];
     let mut k = BeamBlock::zeros();

@@ -299,7 +299,8 @@ pub fn physics_of(scene: &Scene) -> Physics {
                 m.beam_youngs_modulus_pa,
                 m.beam_shear_modulus_pa,
                 m.beam_shear_prefactor,
-            ),
+            )
+            .with_shear_flexibility(m.beam_shear_flexibility),
             failure: it.beam_failure.then_some(scene.failure.compression),
         }),
         pair_contact: it.particle_contact.then_some(PairContactPhysics {

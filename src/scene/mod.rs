@@ -201,6 +201,10 @@ pub struct Material {
     pub beam_diameter_m: f64,
     /// 6: energy-consistent Euler–Bernoulli shear (default); 3: [C08] Eq. 3 as printed.
     pub beam_shear_prefactor: f64,
+    /// Shear flexibility Φ = 12EI/(κGAL²) of a Timoshenko beam element, one value for all beams
+    /// (dimensionless, default 0 = Euler–Bernoulli; model.md §2.2, §11.1). Φ = 1 gives [C08]
+    /// Eq. 3's printed shear force 3EI/L² in a moment-balanced element. Needs a prefactor of 6.
+    pub beam_shear_flexibility: f64,
 }
 
 impl Default for Material {
@@ -214,6 +218,7 @@ impl Default for Material {
             beam_shear_modulus_pa: 6e9,
             beam_diameter_m: 0.5e-3,
             beam_shear_prefactor: 6.0,
+            beam_shear_flexibility: 0.0,
         }
     }
 }

@@ -292,6 +292,17 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     c.positive("material.beam_shear_modulus_pa", m.beam_shear_modulus_pa);
     c.positive("material.beam_diameter_m", m.beam_diameter_m);
     c.positive("material.beam_shear_prefactor", m.beam_shear_prefactor);
+    // Any Φ ≥ 0 keeps the bending block positive definite: a = (4+Φ)/(1+Φ) > |b| = |2−Φ|/(1+Φ).
+    if !(m.beam_shear_flexibility.is_finite() && m.beam_shear_flexibility >= 0.0) {
+        c.non_negative("material.beam_shear_flexibility", m.beam_shear_flexibility);
+    } else if m.beam_shear_flexibility > 0.0 && m.beam_shear_prefactor != 6.0 {
+        c.0.push(SceneError::new(
+            "material.beam_shear_flexibility",
+            m.beam_shear_flexibility.to_string(),
+            "0 when material.beam_shear_prefactor is not 6: the flexibility already scales the \
+             energy-consistent prefactor 6 to 6/(1+Φ)",
+        ));
+    }
     let f = &scene.failure;
     c.positive("failure.strain_scale", f.strain_scale);
     c.positive("failure.bending_scale_rad", f.bending_scale_rad);
