@@ -84,6 +84,24 @@ fn tension_of_a_cubic_lattice_gives_the_analytic_modulus_poisson_ratio_and_failu
     // below 0.1 %.
     assert!((m.youngs_modulus_pa / e_eff - 1.0).abs() < 1e-3, "E = {:e}", m.youngs_modulus_pa);
     assert!(m.poisson_ratio.abs() < 1e-3, "ν = {}", m.poisson_ratio);
+    // The mass-equivalent cross-section: on this lattice the sphere volume over (π/6·n·a) is
+    // exactly the n_y·n_z·a² of the surface box, so the only error is the probe's solid fraction
+    // (a sphere of radius 0.8·3a = 2.4a over the lattice, spheres it cuts counted exactly), which
+    // scatters by a few per cent about π/6 with the probe's position on the lattice; 5 % is that.
+    println!(
+        "solid fraction {:.4} (lattice π/6 = {:.4}); mass-equivalent area {:.4e} m², box {:.4e} m²",
+        m.bulk_solid_fraction,
+        std::f64::consts::PI / 6.0,
+        m.mass_equivalent_area_m2,
+        m.area_m2
+    );
+    assert!((m.bulk_solid_fraction / (std::f64::consts::PI / 6.0) - 1.0).abs() < 0.05);
+    assert!((m.mass_equivalent_area_m2 / m.area_m2 - 1.0).abs() < 0.05);
+    assert!(
+        (m.youngs_modulus_mass_equivalent_pa * m.mass_equivalent_area_m2 / (m.youngs_modulus_pa * m.area_m2) - 1.0)
+            .abs()
+            < 1e-12
+    );
     // The peak is the last sample before the break: at most one sample interval early,
     // ε̇·20·Δt = 4e-5, i.e. 0.4 % of ε_th; 1 % leaves room for the Gear predicted state at
     // which the criterion is checked.

@@ -217,7 +217,8 @@ pub fn base_scene(path: Option<&Path>) -> Result<Scene, CalibrateError> {
 }
 
 /// `base` with its particles replaced by the specimen in `dir` (explicit spheres and beams
-/// dropped).
+/// dropped). The scene's `specimen_hash` pins the scene's own specimen, not the one named here,
+/// so it is dropped too: an impact scene can lend its material to the bar's tension test.
 pub fn with_specimen(base: &Scene, dir: &Path) -> Result<Scene, CalibrateError> {
     let abs =
         std::path::absolute(dir).map_err(|e| CalibrateError::Io { path: dir.display().to_string(), source: e })?;
@@ -226,6 +227,7 @@ pub fn with_specimen(base: &Scene, dir: &Path) -> Result<Scene, CalibrateError> 
     s.particles.sphere.clear();
     s.beams.beam.clear();
     s.particles.specimen = Some(abs);
+    s.particles.specimen_hash = None;
     Ok(s)
 }
 
@@ -428,6 +430,14 @@ impl CalibrationReport {
                 m.fit_strain_window[1],
                 m.broken_beams,
                 m.broken_by_strain
+            );
+            s += &format!(
+                "(E over the cross-section of equal mass per length at the bulk solid fraction {:.3}: {:.4} GPa; \
+                 box of the sphere surfaces {:.2} mm², mass-equivalent {:.2} mm²)\n",
+                m.bulk_solid_fraction,
+                m.youngs_modulus_mass_equivalent_pa * 1e-9,
+                m.area_m2 * 1e6,
+                m.mass_equivalent_area_m2 * 1e6
             );
         }
         if let Some(w) = &self.wave {

@@ -29,6 +29,7 @@ use crate::engine::math::{Vec3, rotation_matrix};
 use crate::engine::simulation::Simulation;
 use crate::engine::state::FailureMode;
 use crate::scene::BuiltScene;
+use crate::specimen::quality::sphere_ball_overlap_m3;
 
 use super::CalibrateError;
 use super::fit::{Line, line};
@@ -115,8 +116,20 @@ pub struct TensionMeasurement {
     pub axis_index: usize,
     /// Centre-to-centre length along the axis \[m].
     pub length_m: f64,
-    /// Cross-section of the middle section, sphere surfaces included \[m²].
+    /// Cross-section of the middle section, sphere surfaces included \[m²]. E and the stress
+    /// curve use it (exact for a simple cubic lattice).
     pub area_m2: f64,
+    /// The cross-section of a continuum bar with the same mass per length at the bar's own bulk
+    /// density: V_spheres/(φ_bulk·(length + 2 r̄)) \[m²]. On a trimmed random packing the rough
+    /// surface makes `area_m2` the larger (a sphere that sticks out sets the box); the ball's
+    /// wave speed and contact time are dynamic checks at the bulk density, so this is the area
+    /// that makes E comparable with them (docs/decisions.md "Calibration").
+    pub mass_equivalent_area_m2: f64,
+    /// Solid fraction of a probe sphere at the bar's centre (radius 0.8 × the smaller lateral
+    /// half-width, spheres cut by it counted exactly).
+    pub bulk_solid_fraction: f64,
+    /// E with the stress over `mass_equivalent_area_m2`: `youngs_modulus_pa`·area/that \[Pa].
+    pub youngs_modulus_mass_equivalent_pa: f64,
     pub clamped_particles: usize,
     pub gauge_particles: usize,
     pub mid_plane_beams: usize,
@@ -207,6 +220,28 @@ impl Gauge {
     }
 }
 
+/// The bulk solid fraction at the bar's centre and the cross-section of a continuum bar with the
+/// bar's mass per length at that density. The length gets one mean diameter for the two end
+/// faces, so that a simple cubic lattice of n spheres along the axis has length n·a.
+fn mass_equivalent_area(pos: &[Vec3], radius: &[f64], centre: Vec3, axis: usize) -> (f64, f64) {
+    let (mut lo, mut hi) = (Vec3::repeat(f64::INFINITY), Vec3::repeat(f64::NEG_INFINITY));
+    for (x, &r) in pos.iter().zip(radius) {
+        lo = lo.inf(&x.add_scalar(-r));
+        hi = hi.sup(&x.add_scalar(r));
+    }
+    let half_width = (0..3).filter(|&a| a != axis).map(|a| 0.5 * (hi[a] - lo[a])).fold(f64::INFINITY, f64::min);
+    let probe_r = 0.8 * half_width;
+    let ball = |r: f64| 4.0 / 3.0 * std::f64::consts::PI * r.powi(3);
+    let solid: f64 =
+        pos.iter().zip(radius).map(|(x, &r)| sphere_ball_overlap_m3(r, probe_r, (x - centre).norm())).sum();
+    let phi = solid / ball(probe_r);
+    let volume: f64 = radius.iter().map(|&r| ball(r)).sum();
+    let mean_r = radius.iter().sum::<f64>() / radius.len() as f64;
+    let (c_lo, c_hi) =
+        pos.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| (a.min(x[axis]), b.max(x[axis])));
+    (phi, volume / (phi * (c_hi - c_lo + 2.0 * mean_r)))
+}
+
 /// Runs the tension test on a built bar (its particles at rest; the plate should be off).
 pub fn run(
     built: BuiltScene,
@@ -262,6 +297,8 @@ pub fn run(
         )));
     }
     let area_m2 = (shi[0] - slo[0]) * (shi[1] - slo[1]);
+    let (bulk_solid_fraction, mass_equivalent_area_m2) =
+        mass_equivalent_area(&particles.pos, &particles.radius, centre, axis);
     let far = |i: u32| particles.pos[i as usize][axis] >= centre[axis];
     let crossing: Vec<(usize, f64)> = beams
         .ends
@@ -331,6 +368,9 @@ pub fn run(
         poisson_fit_r_squared: poisson_fit.r_squared,
         length_m,
         area_m2,
+        mass_equivalent_area_m2,
+        bulk_solid_fraction,
+        youngs_modulus_mass_equivalent_pa: modulus_fit.slope * area_m2 / mass_equivalent_area_m2,
         clamped_particles,
         gauge_particles: gauge.members.len(),
         mid_plane_beams: gauge.crossing.len(),
