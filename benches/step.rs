@@ -7,13 +7,15 @@
 //! between the phases of the step (of all windows together).
 //!
 //! `SONOFRAG_BENCH_STEPS` sets the steps per window (default 200), `SONOFRAG_BENCH_SCENE` another
-//! scene file.
+//! scene file. `SONOFRAG_BENCH_FILE_ORDER=1` puts the particles back in the specimen file's order
+//! before timing (the A/B of `engine::layout`'s Morton order).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use sonofrag::bench::{load_average, process_cpu_s};
 use sonofrag::engine::integrate::Scheme;
+use sonofrag::engine::layout::FileOrder;
 use sonofrag::engine::simulation::{PhaseTimes, Simulation};
 use sonofrag::scene::{Scene, build};
 
@@ -33,7 +35,13 @@ fn main() {
     for scheme in [Scheme::Gear6, Scheme::Verlet] {
         let mut s = Scene::load(&path).expect("bench scene");
         s.integrator.scheme = scheme;
-        let b = build(&s).expect("bench scene builds");
+        let mut b = build(&s).expect("bench scene builds");
+        if std::env::var("SONOFRAG_BENCH_FILE_ORDER").is_ok_and(|v| v == "1")
+            && let Some(o) = b.file_order.take()
+        {
+            FileOrder::apply(o.particle_engine.clone(), &mut b.particles, &mut b.beams, &mut b.loads);
+            println!("(particles and beams in the specimen file's order)");
+        }
         let (n, nb) = (b.particles.len(), b.beams.len());
         let mut sim = Simulation::new(b.physics, b.particles, b.beams, b.loads);
         for _ in 0..WARM_UP {

@@ -9,6 +9,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::engine::energy::Energies;
+use crate::engine::layout::in_file_order;
 use crate::engine::simulation::{BeamFailure, Simulation};
 
 /// The program version recorded in [`RunStart`].
@@ -31,7 +32,8 @@ pub struct RunStart {
 }
 
 /// The initial particles and beams: sent once, after [`RunStart`]. Particle and beam order is the
-/// engine's and is the index space of every later message.
+/// specimen file's (the engine may hold another, `engine::layout`) and is the index space of
+/// every later message.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Topology {
     pub radius_m: Vec<f64>,
@@ -48,14 +50,21 @@ pub struct Topology {
 impl Topology {
     pub fn from_simulation(sim: &Simulation) -> Self {
         let (p, b) = (&sim.particles, &sim.beams);
+        let o = sim.file_order.as_deref();
+        let mut beam_ends = in_file_order(&b.ends, o, false);
+        if let Some(o) = o {
+            for e in &mut beam_ends {
+                *e = e.map(|k| o.particle_file[k as usize]);
+            }
+        }
         Self {
-            radius_m: p.radius.clone(),
-            mass_kg: p.mass.clone(),
-            beam_ends: b.ends.clone(),
-            rest_length_m: b.rest_length.clone(),
-            strain_threshold: b.strain_threshold.clone(),
-            bending_threshold_rad: b.bending_threshold.clone(),
-            intact: b.intact.clone(),
+            radius_m: in_file_order(&p.radius, o, true),
+            mass_kg: in_file_order(&p.mass, o, true),
+            beam_ends,
+            rest_length_m: in_file_order(&b.rest_length, o, false),
+            strain_threshold: in_file_order(&b.strain_threshold, o, false),
+            bending_threshold_rad: in_file_order(&b.bending_threshold, o, false),
+            intact: in_file_order(&b.intact, o, false),
         }
     }
 
@@ -83,13 +92,15 @@ pub struct Frame {
 impl Frame {
     pub fn from_simulation(sim: &Simulation) -> Self {
         let p = &sim.particles;
+        let o = sim.file_order.as_deref();
+        let xyz = |v: &[crate::engine::math::Vec3]| in_file_order(v, o, true).iter().map(|v| [v.x, v.y, v.z]).collect();
         Self {
             step: sim.step,
             time_s: sim.time_s,
-            position_m: p.pos.iter().map(|v| [v.x, v.y, v.z]).collect(),
-            orientation: p.quat.iter().map(|q| [q.w, q.i, q.j, q.k]).collect(),
-            velocity_m_per_s: p.vel.iter().map(|v| [v.x, v.y, v.z]).collect(),
-            angular_velocity_rad_per_s: p.angvel.iter().map(|v| [v.x, v.y, v.z]).collect(),
+            position_m: xyz(&p.pos),
+            orientation: in_file_order(&p.quat, o, true).iter().map(|q| [q.w, q.i, q.j, q.k]).collect(),
+            velocity_m_per_s: xyz(&p.vel),
+            angular_velocity_rad_per_s: xyz(&p.angvel),
         }
     }
 

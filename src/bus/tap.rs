@@ -26,7 +26,8 @@ impl SimulationTap {
     /// Call after every successful `sim.step()`. Returns the number of beams that failed this step.
     pub fn after_step(&self, publisher: &mut Publisher, sim: &mut Simulation) -> usize {
         for f in &sim.failures {
-            publisher.publish(Message::BeamFailed(*f));
+            let f = sim.file_order.as_ref().map_or(*f, |o| o.failure_in_file_order(f));
+            publisher.publish(Message::BeamFailed(f));
         }
         self.sample(publisher, sim, false);
         sim.failures.len()

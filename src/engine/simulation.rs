@@ -160,6 +160,9 @@ pub struct Simulation {
     pub ledger: EnergyLedger,
     pub times: PhaseTimes,
     pub loads: Loads,
+    /// The specimen file's order, when the engine holds the particles in another one
+    /// (`layout`): messages and outputs map back through it. None: engine order is file order.
+    pub file_order: Option<std::sync::Arc<super::layout::FileOrder>>,
     integrator: Integrator,
     beam_adjacency: BeamAdjacency,
     beam_load: Vec<BeamLoad>,
@@ -200,6 +203,7 @@ impl Simulation {
             ledger: EnergyLedger::default(),
             times: PhaseTimes::default(),
             loads,
+            file_order: None,
             // Replaced below once the initial forces are known.
             integrator: Integrator::Verlet(super::integrate::Verlet::new(&Particles::default())),
             beam_adjacency,

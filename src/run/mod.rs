@@ -444,10 +444,11 @@ pub fn balance_error(start: &Energies, end: &Energies) -> f64 {
 /// scene's `[output]`). A run stopped by a non-finite value still ends its recording (`RunEnd`
 /// reason `non_finite`) and closes every file before the error is returned.
 pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> {
-    let BuiltScene { physics, particles, beams, loads, critical_time_step_s, specimen_hash } =
+    let BuiltScene { physics, particles, beams, loads, critical_time_step_s, specimen_hash, file_order } =
         crate::scene::build(scene).map_err(RunError::Scene)?;
     let wall = Instant::now();
     let mut sim = Simulation::new(physics, particles, beams, loads);
+    sim.file_order = file_order;
     let dt = physics.time_step_s;
     let tap = tap_of(scene, dt);
     let run_start = run_start(scene, options, dt, specimen_hash)?;
@@ -579,9 +580,10 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<RunSummary, RunError> 
         Scene::from_toml(&h.scene_toml, &checkpoint::path(dir).display().to_string()).map_err(RunError::Scene)?;
     scene.base_dir = h.base_dir.clone();
     crate::scene::validate(&scene).map_err(RunError::Scene)?;
-    let BuiltScene { physics, particles, beams, loads, critical_time_step_s, .. } =
+    let BuiltScene { physics, particles, beams, loads, critical_time_step_s, file_order, .. } =
         crate::scene::build(&scene).map_err(RunError::Scene)?;
     let mut sim = Simulation::new(physics, particles, beams, loads);
+    sim.file_order = file_order;
     crate::engine::checkpoint::read_state(&mut sim, &mut &ckpt.engine_state[..])
         .map_err(|e| fail(format!("{}: {e}", checkpoint::FILE)))?;
 
@@ -1002,11 +1004,13 @@ fn write_final_state(path: &Path, sim: &Simulation) -> std::io::Result<()> {
         "particle,radius_m,mass_kg,x_m,y_m,z_m,vx_m_per_s,vy_m_per_s,vz_m_per_s,wx_rad_per_s,wy_rad_per_s,wz_rad_per_s,qw,qx,qy,qz"
     )?;
     let p = &sim.particles;
-    for i in 0..p.len() {
+    for f in 0..p.len() {
+        // Rows in the specimen file's order (`engine::layout`).
+        let i = sim.file_order.as_ref().map_or(f, |o| o.particle_engine[f] as usize);
         let (x, v, w_, q) = (p.pos[i], p.vel[i], p.angvel[i], p.quat[i]);
         writeln!(
             w,
-            "{i},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
+            "{f},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e},{:e}",
             p.radius[i], p.mass[i], x.x, x.y, x.z, v.x, v.y, v.z, w_.x, w_.y, w_.z, q.w, q.i, q.j, q.k
         )?;
     }

@@ -6,6 +6,7 @@ use rand_chacha::ChaCha8Rng;
 use super::validate::{SceneError, SceneErrors, validate};
 use super::{DampingSpec, HertzPrefactor, Scene, TargetKind};
 use crate::engine::beam::{BeamSection, weibull_threshold};
+use crate::engine::layout::{FileOrder, morton_order};
 use crate::engine::contact::{ContactLaw, Friction, NormalDamping};
 use crate::engine::guards::critical_time_step;
 use crate::engine::math::Vec3;
@@ -23,6 +24,9 @@ pub struct BuiltScene {
     pub critical_time_step_s: f64,
     /// The verified content hash of the specimen, for a specimen source (`specimen::file`).
     pub specimen_hash: Option<u64>,
+    /// For a specimen source without explicit spheres: the engine holds particles and beams in
+    /// Morton order (`engine::layout`), and this maps them back to the file's order.
+    pub file_order: Option<std::sync::Arc<FileOrder>>,
 }
 
 /// Sites of a simple cubic lattice inside a ball of diameter D, centred at the origin, and the
@@ -99,6 +103,7 @@ fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     let mut particles = Particles::default();
     // A bulk source: spheres (radius, centre), bonded pairs, and thresholds stored with them.
     let mut specimen_hash = None;
+    let mut spatial_order = None;
     let mut bulk: Option<(Vec<(f64, Vec3)>, Vec<[usize; 2]>, Option<(Vec<f64>, Vec<f64>)>)> = None;
     if let Some(lb) = &scene.particles.lattice_ball {
         let (sites, pairs) = lattice_ball(lb.diameter_m, lb.spacing_m);
@@ -132,6 +137,10 @@ fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
         }
         specimen_hash = Some(file.content_hash);
         let mut s = file.specimen;
+        // From the file's positions, before any rotation: one order for every realization.
+        if scene.particles.sphere.is_empty() {
+            spatial_order = Some(morton_order(&s.pos_m.iter().map(|&x| Vec3::from(x)).collect::<Vec<_>>()));
+        }
         if scene.particles.random_rotation {
             // Its own stream, so that the rotation and the thresholds (drawn from `seed` below)
             // are independent draws of one realization.
@@ -236,6 +245,8 @@ fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     if !errors.is_empty() {
         return Err(SceneErrors(errors));
     }
+    let file_order = spatial_order
+        .map(|order| std::sync::Arc::new(FileOrder::apply(order, &mut particles, &mut beams, &mut loads)));
 
     let physics = physics_of(scene);
     let critical = critical_time_step(&physics, &particles, &beams);
@@ -249,7 +260,7 @@ fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
             ),
         )));
     }
-    Ok(BuiltScene { physics, particles, beams, loads, critical_time_step_s: critical, specimen_hash })
+    Ok(BuiltScene { physics, particles, beams, loads, critical_time_step_s: critical, specimen_hash, file_order })
 }
 
 /// The engine's physics switches and constants for a scene.
