@@ -10,7 +10,8 @@
 # sonofrag, MPI ranks for LAMMPS, whose BPM styles have no threads), interleaved, and the script
 # prints the wall time per step of each and their ratio. LAMMPS comes from PyPI
 # (`pip install "lammps[mpi]"`, the 22Jul2025 release with BPM) into tools/peer/.venv if missing.
-# SONOFRAG_BIN picks the sonofrag binary (default target/release/sonofrag, else target/quick/).
+# SONOFRAG_BIN picks the sonofrag binary (default: the newer of target/release/sonofrag and
+# target/quick/sonofrag, so that a stale release build is not timed by mistake).
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 scene=${1:-scenes/default.toml}
@@ -23,8 +24,13 @@ if [ ! -x "$venv/bin/lmp" ]; then
 fi
 bin=${SONOFRAG_BIN:-}
 if [ -z "$bin" ]; then
-  if [ -x target/release/sonofrag ]; then bin=target/release/sonofrag; else bin=target/quick/sonofrag; fi
+  if [ -x target/release/sonofrag ] && { [ ! -x target/quick/sonofrag ] || [ target/release/sonofrag -nt target/quick/sonofrag ]; }; then
+    bin=target/release/sonofrag
+  else
+    bin=target/quick/sonofrag
+  fi
 fi
+echo "sonofrag binary: $bin"
 mkdir -p "$out"
 "$bin" bench lammps-export --scene "$scene" --steps "$steps" --out "$out/lammps"
 # Each prints "wall_ms cpu_ms" per step: wall time, and the CPU time of all its threads or ranks.
