@@ -33,7 +33,11 @@ fn simulation(b: BuiltScene) -> Simulation {
 fn messages_are_in_the_specimen_file_order() {
     let (scene, b) = reduced();
     let o = b.file_order.clone().expect("a specimen scene is reordered");
-    assert_ne!(o.particle_file, (0..o.particle_file.len() as u32).collect::<Vec<_>>(), "the packing is not in Morton order");
+    assert_ne!(
+        o.particle_file,
+        (0..o.particle_file.len() as u32).collect::<Vec<_>>(),
+        "the packing is not in Morton order"
+    );
     let file = read_specimen(&scene.base_dir.join(scene.particles.specimen.as_ref().unwrap())).unwrap().specimen;
     let reordered = simulation(b);
     let plain = simulation(in_file_order(reduced().1));

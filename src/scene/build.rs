@@ -6,9 +6,9 @@ use rand_chacha::ChaCha8Rng;
 use super::validate::{SceneError, SceneErrors, validate};
 use super::{DampingSpec, HertzPrefactor, Scene, TargetKind};
 use crate::engine::beam::{BeamSection, weibull_threshold};
-use crate::engine::layout::{FileOrder, morton_order};
 use crate::engine::contact::{ContactLaw, Friction, NormalDamping};
 use crate::engine::guards::critical_time_step;
+use crate::engine::layout::{FileOrder, morton_order};
 use crate::engine::math::Vec3;
 use crate::engine::simulation::{BeamPhysics, Loads, PairContactPhysics, Physics, PlatePhysics};
 use crate::engine::state::{Beams, Particles};
@@ -245,8 +245,8 @@ fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     if !errors.is_empty() {
         return Err(SceneErrors(errors));
     }
-    let file_order = spatial_order
-        .map(|order| std::sync::Arc::new(FileOrder::apply(order, &mut particles, &mut beams, &mut loads)));
+    let file_order =
+        spatial_order.map(|order| std::sync::Arc::new(FileOrder::apply(order, &mut particles, &mut beams, &mut loads)));
 
     let physics = physics_of(scene);
     let critical = critical_time_step(&physics, &particles, &beams);
