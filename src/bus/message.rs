@@ -9,7 +9,7 @@ use std::sync::Arc;
 use serde::{Deserialize, Serialize};
 
 use crate::engine::energy::Energies;
-use crate::engine::layout::in_file_order;
+use crate::engine::layout::{beams_in_file_order, particles_in_file_order};
 use crate::engine::simulation::{BeamFailure, Simulation};
 
 /// The program version recorded in [`RunStart`].
@@ -51,20 +51,20 @@ impl Topology {
     pub fn from_simulation(sim: &Simulation) -> Self {
         let (p, b) = (&sim.particles, &sim.beams);
         let o = sim.file_order.as_deref();
-        let mut beam_ends = in_file_order(&b.ends, o, false);
+        let mut beam_ends = beams_in_file_order(&b.ends, o);
         if let Some(o) = o {
             for e in &mut beam_ends {
                 *e = e.map(|k| o.particle_file[k as usize]);
             }
         }
         Self {
-            radius_m: in_file_order(&p.radius, o, true),
-            mass_kg: in_file_order(&p.mass, o, true),
+            radius_m: particles_in_file_order(&p.radius, o),
+            mass_kg: particles_in_file_order(&p.mass, o),
             beam_ends,
-            rest_length_m: in_file_order(&b.rest_length, o, false),
-            strain_threshold: in_file_order(&b.strain_threshold, o, false),
-            bending_threshold_rad: in_file_order(&b.bending_threshold, o, false),
-            intact: in_file_order(&b.intact, o, false),
+            rest_length_m: beams_in_file_order(&b.rest_length, o),
+            strain_threshold: beams_in_file_order(&b.strain_threshold, o),
+            bending_threshold_rad: beams_in_file_order(&b.bending_threshold, o),
+            intact: beams_in_file_order(&b.intact, o),
         }
     }
 
@@ -93,12 +93,13 @@ impl Frame {
     pub fn from_simulation(sim: &Simulation) -> Self {
         let p = &sim.particles;
         let o = sim.file_order.as_deref();
-        let xyz = |v: &[crate::engine::math::Vec3]| in_file_order(v, o, true).iter().map(|v| [v.x, v.y, v.z]).collect();
+        let xyz =
+            |v: &[crate::engine::math::Vec3]| particles_in_file_order(v, o).iter().map(|v| [v.x, v.y, v.z]).collect();
         Self {
             step: sim.step,
             time_s: sim.time_s,
             position_m: xyz(&p.pos),
-            orientation: in_file_order(&p.quat, o, true).iter().map(|q| [q.w, q.i, q.j, q.k]).collect(),
+            orientation: particles_in_file_order(&p.quat, o).iter().map(|q| [q.w, q.i, q.j, q.k]).collect(),
             velocity_m_per_s: xyz(&p.vel),
             angular_velocity_rad_per_s: xyz(&p.angvel),
         }

@@ -119,15 +119,21 @@ impl FileOrder {
     }
 }
 
-/// `engine[k]` for every file index, in file order: the engine array read back in file order.
-pub fn in_file_order<T: Clone>(engine: &[T], order: Option<&FileOrder>, of_particles: bool) -> Vec<T> {
-    match order {
+fn read_back<T: Clone>(engine: &[T], engine_index_of_file: Option<&[u32]>) -> Vec<T> {
+    match engine_index_of_file {
         None => engine.to_vec(),
-        Some(o) => {
-            let idx = if of_particles { &o.particle_engine } else { &o.beam_engine };
-            idx.iter().map(|&k| engine[k as usize].clone()).collect()
-        }
+        Some(idx) => idx.iter().map(|&k| engine[k as usize].clone()).collect(),
     }
+}
+
+/// A per-particle engine array read back in file order (a copy as it is without an order).
+pub fn particles_in_file_order<T: Clone>(engine: &[T], order: Option<&FileOrder>) -> Vec<T> {
+    read_back(engine, order.map(|o| &o.particle_engine[..]))
+}
+
+/// A per-beam engine array read back in file order (a copy as it is without an order).
+pub fn beams_in_file_order<T: Clone>(engine: &[T], order: Option<&FileOrder>) -> Vec<T> {
+    read_back(engine, order.map(|o| &o.beam_engine[..]))
 }
 
 #[cfg(test)]
@@ -152,9 +158,9 @@ mod tests {
         let order = morton_order(&p.pos);
         let o = FileOrder::apply(order, &mut p, &mut b, &mut loads);
         assert_ne!(o.particle_file, vec![0, 1, 2, 3, 4], "these positions are not in Morton order");
-        assert_eq!(in_file_order(&p.pos, Some(&o), true), p0.pos);
-        assert_eq!(in_file_order(&p.vel, Some(&o), true), p0.vel);
-        assert_eq!(in_file_order(&b.strain_threshold, Some(&o), false), b0.strain_threshold);
+        assert_eq!(particles_in_file_order(&p.pos, Some(&o)), p0.pos);
+        assert_eq!(particles_in_file_order(&p.vel, Some(&o)), p0.vel);
+        assert_eq!(beams_in_file_order(&b.strain_threshold, Some(&o)), b0.strain_threshold);
         for (k, e) in b.ends.iter().enumerate() {
             let f = o.beam_file[k] as usize;
             assert_eq!(e.map(|x| o.particle_file[x as usize]), b0.ends[f], "beam {k} (file {f})");
