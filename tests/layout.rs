@@ -60,9 +60,9 @@ fn messages_are_in_the_specimen_file_order() {
 #[test]
 fn the_morton_order_changes_only_round_off() {
     // 300 steps (0.9 µs) of the reduced ball on the plate, with and without the layout. Only the
-    // order of the per-particle force sums differs, a relative 1e-16 per step; before any beam
-    // breaks (the first breaks come later at 145 m/s) the trajectories stay within round-off
-    // amplified by a few hundred steps of a stable system. 1e-10 of the displacement scale is
+    // order of the per-particle force sums differs, a relative 1e-16 per step. By then one beam of
+    // 6 831 has broken, in both runs alike (the last assertion), and the trajectories stay within
+    // round-off amplified by a few hundred steps. 1e-10 of the displacement scale is
     // far above that and far below any real difference (a swapped beam end or a lost load moves
     // particles by the whole displacement).
     let mut reordered = simulation(reduced().1);
@@ -83,5 +83,6 @@ fn the_morton_order_changes_only_round_off() {
     println!("largest displacement {moved:e} m, largest difference {worst:e} m");
     assert!(moved > 1e-7, "the ball must have moved: {moved:e}");
     assert!(worst <= 1e-10 * moved, "difference {worst:e} m against displacement {moved:e} m");
+    println!("intact beams {} of {}", plain.beams.intact_count(), plain.beams.len());
     assert_eq!(reordered.beams.intact_count(), plain.beams.intact_count());
 }

@@ -13,8 +13,8 @@ use super::math::Vec3;
 use super::simulation::{BeamFailure, Loads};
 use super::state::{Beams, Particles};
 
-/// Bits per axis of the Morton key: 2^10 cells across the sample's bounding cube, about a
-/// fiftieth of a particle diameter for the 16 mm ball, so no two particles share a cell.
+/// Bits per axis of the Morton key: 2^10 cells across the sample's bounding cube, 16 µm for the
+/// 16 mm ball (a thirtieth of a particle diameter), so no two particles share a cell.
 const BITS_PER_AXIS: u32 = 10;
 
 /// The engine's order against the file's: `*_file[k]` is the file index of engine item k.
