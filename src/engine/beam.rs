@@ -23,6 +23,7 @@
 //! amplitude in undamped 3D runs (tests/conservation.rs). The y–z components of φ in §2.2 only enter through φ_i + φ_j, |φ|² and φ_i·φ_j, so no
 //! beam frame has to be carried for bending; the reference directions u_p are needed for torsion.
 
+use super::lanes::{Lane, M3, V3};
 use super::math::{Mat3, Vec3};
 
 /// Cross-section and moduli shared by all beams (model.md §2.3, §5).
@@ -121,35 +122,151 @@ const SERIES_MAX_TAN2: f64 = 2.5e-3;
 /// dependency chain three multiply–adds deep: the beam kernel needs three such angles per beam
 /// per step (model.md §2.4), and their latency, not the arithmetic, bounded it.
 #[inline(always)]
-fn atan_over_tan(z: f64) -> f64 {
+fn atan_over_tan<L: Lane>(z: L) -> L {
     let z2 = z * z;
     let z4 = z2 * z2;
-    let p01 = 1.0 - z * (1.0 / 3.0);
-    let p23 = 1.0 / 5.0 - z * (1.0 / 7.0);
-    let p45 = 1.0 / 9.0 - z * (1.0 / 11.0);
+    let c = L::splat;
+    let p01 = c(1.0) - z * c(1.0 / 3.0);
+    let p23 = c(1.0 / 5.0) - z * c(1.0 / 7.0);
+    let p45 = c(1.0 / 9.0) - z * c(1.0 / 11.0);
     p01 + z2 * p23 + z4 * p45
 }
 
 /// The rotation vector that turns the direction of `d` onto the unit vector `e`, x̂ × e·θ/sin θ
 /// with x̂ = d/|d|, and θ² (§2.4). |d| cancels: x̂ × e·θ/sin θ = (d × e)·(atan t/t)/(d·e) with
 /// t = |d × e|/(d·e) = tan θ, so neither a square root nor a normalisation is on this path.
+/// Every lane takes the series, without a branch (so that the lanes stay in one vector); the
+/// returned [`ExactAngle`] redoes, after the vector part, the rare lane outside its range.
 #[inline(always)]
-fn rotation_between(d: &Vec3, e: &Vec3) -> (Vec3, f64) {
+fn rotation_between<L: Lane>(d: &V3<L>, e: &V3<L>) -> (V3<L>, L, ExactAngle<L>) {
     let s_vec = d.cross(e);
     let s2 = s_vec.norm_squared();
     let c = d.dot(e);
-    if c > 0.0 && s2 <= SERIES_MAX_TAN2 * c * c {
-        let inv_c = 1.0 / c;
-        let z = s2 * inv_c * inv_c;
-        let a = atan_over_tan(z);
-        // θ = atan t = t·a, so θ² = z·a².
-        (s_vec * (a * inv_c), z * a * a)
-    } else {
-        let s = s2.sqrt();
-        let theta = s.atan2(c);
-        // θ/|d × e| → 1/(d·e) as the angle → 0; below 1e-8 relative the series error is < 1e-16.
-        let scale = if s > 1e-8 * c.abs() { theta / s } else { 1.0 / c };
-        (s_vec * scale, theta * theta)
+    let inv_c = L::splat(1.0) / c;
+    let z = s2 * inv_c * inv_c;
+    let a = atan_over_tan(z);
+    // θ = atan t = t·a, so θ² = z·a².
+    (s_vec.scale(a * inv_c), z * a * a, ExactAngle { s_vec, s2, c })
+}
+
+/// What [`rotation_between`] needs to redo a lane with `atan2`.
+#[derive(Clone, Copy)]
+struct ExactAngle<L: Lane> {
+    s_vec: V3<L>,
+    s2: L,
+    c: L,
+}
+
+impl<L: Lane> ExactAngle<L> {
+    /// Replaces the series result of every lane outside the series' range.
+    #[inline(always)]
+    fn fix(&self, phi: &mut V3<L>, theta2: &mut L) {
+        for l in 0..L::WIDTH {
+            let (c, s2) = (self.c.get(l), self.s2.get(l));
+            if !(c > 0.0 && s2 <= SERIES_MAX_TAN2 * c * c) {
+                let s = s2.sqrt();
+                let theta = s.atan2(c);
+                // θ/|d × e| → 1/(d·e) as the angle → 0; below 1e-8 relative the series error is < 1e-16.
+                let scale = if s > 1e-8 * c.abs() { theta / s } else { 1.0 / c };
+                phi.set_lane(l, self.s_vec.lane(l) * scale);
+                theta2.set(l, theta * theta);
+            }
+        }
+    }
+}
+
+/// The deformation of beams side by side, one per lane of `L` (the lanes of [`BeamDeformation`]).
+#[derive(Clone, Copy, Debug)]
+pub struct BeamDeformationLanes<L: Lane> {
+    pub axis: V3<L>,
+    pub length_m: L,
+    pub strain: L,
+    pub phi: [V3<L>; 2],
+    pub theta_sq_rad2: [L; 2],
+    pub twist_rad: L,
+    pub inv_length_per_m: L,
+    pub inv_rest_length_per_m: L,
+}
+
+impl BeamDeformationLanes<f64> {
+    fn one(d: &BeamDeformation) -> Self {
+        let v = |v: Vec3| V3::gather(|_| v);
+        let f = |x: f64| x;
+        Self {
+            axis: v(d.axis),
+            length_m: f(d.length_m),
+            strain: f(d.strain),
+            phi: d.phi.map(v),
+            theta_sq_rad2: d.theta_sq_rad2.map(f),
+            twist_rad: f(d.twist_rad),
+            inv_length_per_m: f(d.inv_length_per_m),
+            inv_rest_length_per_m: f(d.inv_rest_length_per_m),
+        }
+    }
+}
+
+impl<L: Lane> BeamDeformationLanes<L> {
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> BeamDeformation {
+        BeamDeformation {
+            axis: self.axis.lane(l),
+            length_m: self.length_m.get(l),
+            strain: self.strain.get(l),
+            phi: [self.phi[0].lane(l), self.phi[1].lane(l)],
+            theta_sq_rad2: [self.theta_sq_rad2[0].get(l), self.theta_sq_rad2[1].get(l)],
+            twist_rad: self.twist_rad.get(l),
+            inv_length_per_m: self.inv_length_per_m.get(l),
+            inv_rest_length_per_m: self.inv_rest_length_per_m.get(l),
+        }
+    }
+}
+
+/// Geometry of beams at their current state, one per lane, each as [`deformation`].
+#[inline(always)]
+pub fn deformation_lanes<L: Lane>(
+    pos_i: &V3<L>,
+    pos_j: &V3<L>,
+    rot_i: &M3<L>,
+    rot_j: &M3<L>,
+    axis_body: &[V3<L>; 2],
+    ref_body: &[V3<L>; 2],
+    rest_length_m: L,
+) -> BeamDeformationLanes<L> {
+    let d = *pos_j - *pos_i;
+    let l2 = d.norm_squared();
+    let length = l2.sqrt();
+    let (mut phi_i, mut theta2_i, exact_i) = rotation_between(&d, &rot_i.mul_vec(&axis_body[0]));
+    let (mut phi_j, mut theta2_j, exact_j) = rotation_between(&d, &rot_j.mul_vec(&axis_body[1]));
+    // Twist: the angle from a = w_i − x̂(x̂·w_i) to b = w_j − x̂(x̂·w_j) about x̂, w_p = R_p u_p.
+    // x̂·(a × b) = x̂·(w_i × w_j) since a and b differ from w_p by multiples of x̂, and
+    // a·b = w_i·w_j − (x̂·w_i)(x̂·w_j); scaled by l² > 0 both keep the angle's atan2:
+    // atan2(|d|·d·(w_i × w_j), l²·w_i·w_j − (d·w_i)(d·w_j)). No projection, one division.
+    let wi = rot_i.mul_vec(&ref_body[0]);
+    let wj = rot_j.mul_vec(&ref_body[1]);
+    let y = length * d.dot(&wi.cross(&wj));
+    let x = l2 * wi.dot(&wj) - d.dot(&wi) * d.dot(&wj);
+    let t = y / x;
+    let mut twist = t * atan_over_tan(t * t);
+    let inv_l0 = L::splat(1.0) / rest_length_m;
+    let inv_length = L::splat(1.0) / length;
+    // The branches last, so that everything above is one stretch of vector code.
+    exact_i.fix(&mut phi_i, &mut theta2_i);
+    exact_j.fix(&mut phi_j, &mut theta2_j);
+    for l in 0..L::WIDTH {
+        let (x, y) = (x.get(l), y.get(l));
+        if !(x > 0.0 && y * y <= SERIES_MAX_TAN2 * x * x) {
+            twist.set(l, y.atan2(x));
+        }
+    }
+    BeamDeformationLanes {
+        axis: d.scale(inv_length),
+        length_m: length,
+        strain: (length - rest_length_m) * inv_l0,
+        phi: [phi_i, phi_j],
+        theta_sq_rad2: [theta2_i, theta2_j],
+        twist_rad: twist,
+        inv_length_per_m: inv_length,
+        inv_rest_length_per_m: inv_l0,
     }
 }
 
@@ -165,36 +282,52 @@ pub fn deformation(
     ref_body: &[Vec3; 2],
     rest_length_m: f64,
 ) -> BeamDeformation {
-    let d = pos_j - pos_i;
-    let l2 = d.norm_squared();
-    let length = l2.sqrt();
-    let (phi_i, theta2_i) = rotation_between(&d, &(rot_i * axis_body[0]));
-    let (phi_j, theta2_j) = rotation_between(&d, &(rot_j * axis_body[1]));
-    // Twist: the angle from a = w_i − x̂(x̂·w_i) to b = w_j − x̂(x̂·w_j) about x̂, w_p = R_p u_p.
-    // x̂·(a × b) = x̂·(w_i × w_j) since a and b differ from w_p by multiples of x̂, and
-    // a·b = w_i·w_j − (x̂·w_i)(x̂·w_j); scaled by l² > 0 both keep the angle's atan2:
-    // atan2(|d|·d·(w_i × w_j), l²·w_i·w_j − (d·w_i)(d·w_j)). No projection, one division.
-    let wi = rot_i * ref_body[0];
-    let wj = rot_j * ref_body[1];
-    let y = length * d.dot(&wi.cross(&wj));
-    let x = l2 * wi.dot(&wj) - d.dot(&wi) * d.dot(&wj);
-    let twist = if x > 0.0 && y * y <= SERIES_MAX_TAN2 * x * x {
-        let t = y / x;
-        t * atan_over_tan(t * t)
-    } else {
-        y.atan2(x)
-    };
-    let inv_l0 = 1.0 / rest_length_m;
-    let inv_length = 1.0 / length;
-    BeamDeformation {
-        axis: d * inv_length,
-        length_m: length,
-        strain: (length - rest_length_m) * inv_l0,
-        phi: [phi_i, phi_j],
-        theta_sq_rad2: [theta2_i, theta2_j],
-        twist_rad: twist,
-        inv_length_per_m: inv_length,
-        inv_rest_length_per_m: inv_l0,
+    let v = |v: &Vec3| V3::<f64>::gather(|_| *v);
+    let m = |m: &Mat3| M3::<f64>::gather(|_| *m);
+    deformation_lanes(
+        &v(pos_i),
+        &v(pos_j),
+        &m(rot_i),
+        &m(rot_j),
+        &[v(&axis_body[0]), v(&axis_body[1])],
+        &[v(&ref_body[0]), v(&ref_body[1])],
+        rest_length_m,
+    )
+    .lane(0)
+}
+
+/// The loads of beams side by side, one per lane, by component.
+#[derive(Clone, Copy, Debug)]
+pub struct BeamLoadLanes<L: Lane> {
+    pub force_j: V3<L>,
+    pub torque: [V3<L>; 2],
+}
+
+impl<L: Lane> BeamLoadLanes<L> {
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> BeamLoad {
+        BeamLoad { force_j: self.force_j.lane(l), torque: [self.torque[0].lane(l), self.torque[1].lane(l)] }
+    }
+}
+
+/// The restoring load of §2.2, one deformation per lane, each as [`load`].
+#[inline(always)]
+pub fn load_lanes<L: Lane>(section: &BeamSection, def: &BeamDeformationLanes<L>) -> BeamLoadLanes<L> {
+    let ei_l = L::splat(section.bending_rigidity_n_m2) * def.inv_rest_length_per_m;
+    let gj_l = L::splat(section.torsional_rigidity_n_m2) * def.inv_rest_length_per_m;
+    let (near, far) = (L::splat(section.moment_near), L::splat(section.moment_far));
+    let [pi, pj] = def.phi;
+    let x = def.axis;
+    // The chord rotates by δ/l when an end moves by δ ⊥ x̂, hence the current length here.
+    let shear_i = x.cross(&(pi + pj)).scale(L::splat(section.shear_prefactor) * ei_l * def.inv_length_per_m);
+    let axial_j = x.scale(L::splat(-section.axial_rigidity_n) * def.strain);
+    let twist = x.scale(gj_l * def.twist_rad);
+    BeamLoadLanes {
+        force_j: axial_j - shear_i,
+        torque: [
+            (pi.scale(near) + pj.scale(far)).scale(-ei_l) + twist,
+            (pi.scale(far) + pj.scale(near)).scale(-ei_l) - twist,
+        ],
     }
 }
 
@@ -203,21 +336,7 @@ pub fn deformation(
 pub fn load(section: &BeamSection, def: &BeamDeformation, rest_length_m: f64) -> BeamLoad {
     // `def` was computed for this rest length; its 1/l0 saves the divisions here.
     debug_assert!((def.inv_rest_length_per_m * rest_length_m - 1.0).abs() < 1e-12);
-    let ei_l = section.bending_rigidity_n_m2 * def.inv_rest_length_per_m;
-    let gj_l = section.torsional_rigidity_n_m2 * def.inv_rest_length_per_m;
-    let [pi, pj] = def.phi;
-    let x = def.axis;
-    // The chord rotates by δ/l when an end moves by δ ⊥ x̂, hence the current length here.
-    let shear_i = x.cross(&(pi + pj)) * (section.shear_prefactor * ei_l * def.inv_length_per_m);
-    let axial_j = x * (-section.axial_rigidity_n * def.strain);
-    let twist = x * (gj_l * def.twist_rad);
-    BeamLoad {
-        force_j: axial_j - shear_i,
-        torque: [
-            (pi * section.moment_near + pj * section.moment_far) * (-ei_l) + twist,
-            (pi * section.moment_far + pj * section.moment_near) * (-ei_l) - twist,
-        ],
-    }
+    load_lanes(section, &BeamDeformationLanes::one(def)).lane(0)
 }
 
 /// Strain energy of one beam \[J] (§2.2): ½EA·l0·ε² + ½GJ/l0·Δθˣ² + EI/l0·(½a(|φ_i|² + |φ_j|²) + b·φ_i·φ_j),
@@ -255,6 +374,37 @@ impl FailureTerms {
     }
 }
 
+/// The two terms of the criterion for the beams of a lane type.
+#[derive(Clone, Copy, Debug)]
+pub struct FailureTermsLanes<L> {
+    pub strain_term: L,
+    pub bending_term: L,
+}
+
+impl<L: Lane> FailureTermsLanes<L> {
+    #[inline(always)]
+    pub fn lane(&self, l: usize) -> FailureTerms {
+        FailureTerms { strain_term: self.strain_term.get(l), bending_term: self.bending_term.get(l) }
+    }
+}
+
+/// The two terms of the criterion, lane by lane as [`failure_terms`].
+#[inline(always)]
+pub fn failure_terms_lanes<L: Lane>(
+    def: &BeamDeformationLanes<L>,
+    strain_threshold: L,
+    bending_threshold_rad: L,
+    compression: CompressionRule,
+) -> FailureTermsLanes<L> {
+    let eps = match compression {
+        CompressionRule::Symmetric => def.strain,
+        CompressionRule::TensionOnly => def.strain.max(L::splat(0.0)),
+    };
+    let theta = def.theta_sq_rad2[0].max(def.theta_sq_rad2[1]).sqrt();
+    let ratio = eps / strain_threshold;
+    FailureTermsLanes { strain_term: ratio * ratio, bending_term: theta / bending_threshold_rad }
+}
+
 #[inline]
 pub fn failure_terms(
     def: &BeamDeformation,
@@ -262,12 +412,7 @@ pub fn failure_terms(
     bending_threshold_rad: f64,
     compression: CompressionRule,
 ) -> FailureTerms {
-    let eps = match compression {
-        CompressionRule::Symmetric => def.strain,
-        CompressionRule::TensionOnly => def.strain.max(0.0),
-    };
-    let theta = def.theta_sq_rad2[0].max(def.theta_sq_rad2[1]).sqrt();
-    FailureTerms { strain_term: (eps / strain_threshold).powi(2), bending_term: theta / bending_threshold_rad }
+    failure_terms_lanes(&BeamDeformationLanes::one(def), strain_threshold, bending_threshold_rad, compression).lane(0)
 }
 
 /// Draws a Weibull threshold by inversion, x0·(−ln U)^{1/k} with U ∈ (0, 1] (model.md §3).
@@ -297,7 +442,9 @@ mod tests {
         for angle in [1e-12, 1e-6, 1e-3, 0.01, 0.04, 0.06, 0.5, 2.0, 3.0] {
             let d = Vec3::new(0.37e-3, 0.0, 0.0);
             let e = Vec3::new(f64::cos(angle), f64::sin(angle) * 0.6, f64::sin(angle) * 0.8);
-            let (phi, theta2) = rotation_between(&d, &e);
+            let (mut phi, mut theta2, exact) = rotation_between(&V3::<f64>::gather(|_| d), &V3::gather(|_| e));
+            exact.fix(&mut phi, &mut theta2);
+            let phi = phi.lane(0);
             let x = d.normalize();
             let reference = x.cross(&e).norm().atan2(x.dot(&e));
             let tol = 8.0 * f64::EPSILON * reference;

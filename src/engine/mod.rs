@@ -6,6 +6,7 @@ pub mod contact;
 pub mod energy;
 pub mod guards;
 pub mod integrate;
+pub mod lanes;
 pub mod layout;
 pub mod math;
 pub mod neighbors;

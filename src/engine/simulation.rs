@@ -12,7 +12,8 @@ use super::beam::{self, BeamLoad, BeamSection, CompressionRule};
 use super::contact::{self, ContactLaw, PairLoad};
 use super::energy::{Energies, EnergyLedger, Powers, Quadrature};
 use super::integrate::{GearC0, Integrator, Scheme};
-use super::math::{Vec3, rotation_matrix};
+use super::lanes::{Lane, M3, V3};
+use super::math::{Mat3, Vec3, rotation_matrix};
 use super::neighbors::NeighborList;
 use super::reduce::{BLOCK, block_sum};
 use super::state::{BeamAdjacency, Beams, FailureMode, Particles};
@@ -333,47 +334,17 @@ impl Simulation {
     }
 
     /// Every intact beam's load into its own slot, in blocks of `BLOCK` beams; returns how many
-    /// beams meet the failure criterion (flagged `BEAM_BREAKING`, with no load).
+    /// beams meet the failure criterion (flagged `BEAM_BREAKING`, with no load). A broken beam's
+    /// slot keeps the zero load written when it broke.
     fn beam_pass(&mut self, bp: &BeamPhysics) -> usize {
         let p = &self.particles;
         let b = &self.beams;
-        let section = bp.section;
-        let failure = bp.failure;
         let (pos, rot) = (&p.pos[..], &p.rot[..]);
         self.beam_load
             .par_chunks_mut(BLOCK)
             .zip(self.beam_status.par_chunks_mut(BLOCK))
             .enumerate()
-            .map(|(c, (loads, status))| {
-                // Sub-slices of the block, so that the loop below carries no bounds checks on them.
-                let (lo, hi) = (c * BLOCK, c * BLOCK + loads.len());
-                let rows = b.ends[lo..hi]
-                    .iter()
-                    .zip(&b.rest_length[lo..hi])
-                    .zip(b.axis_body[lo..hi].iter().zip(&b.ref_body[lo..hi]))
-                    .zip(b.strain_threshold[lo..hi].iter().zip(&b.bending_threshold[lo..hi]));
-                let mut breaking = 0;
-                for ((out, status), (((ends, &l0), (n, u)), (&eps_th, &theta_th))) in
-                    loads.iter_mut().zip(status.iter_mut()).zip(rows)
-                {
-                    if *status != BEAM_OK {
-                        *out = BeamLoad::default();
-                        continue;
-                    }
-                    let (i, j) = (ends[0] as usize, ends[1] as usize);
-                    let def = beam::deformation(&pos[i], &pos[j], &rot[i], &rot[j], n, u, l0);
-                    if let Some(rule) = failure
-                        && beam::failure_terms(&def, eps_th, theta_th, rule).fails()
-                    {
-                        *status = BEAM_BREAKING;
-                        *out = BeamLoad::default();
-                        breaking += 1;
-                        continue;
-                    }
-                    *out = beam::load(&section, &def, l0);
-                }
-                breaking
-            })
+            .map(|(c, (loads, status))| beam_block(c * BLOCK, loads, status, pos, rot, b, bp))
             .sum()
     }
 
@@ -765,12 +736,18 @@ impl Simulation {
         (&mut self.integrator, &mut self.beam_status, &mut self.powers, self.neighbors.as_mut())
     }
 
-    /// After a checkpoint was read in: the per-pair arrays from the restored pairs, no failures
-    /// of a last step, and phase timings from zero. Every other array a step reads is either
-    /// restored or overwritten by the step before it is read (beam loads, pair loads where a
-    /// pair touches, block sums, scratch).
+    /// After a checkpoint was read in: the per-pair arrays from the restored pairs, zero loads in
+    /// the slots of the broken beams (the beam pass skips them, `beam_pass`), no failures of a
+    /// last step, and phase timings from zero. Every other array a step reads is either restored
+    /// or overwritten by the step before it is read (intact beams' loads, pair loads where a pair
+    /// touches, block sums, scratch).
     pub(crate) fn finish_restore(&mut self) {
         self.refresh_pair_arrays();
+        for (load, &status) in self.beam_load.iter_mut().zip(&self.beam_status) {
+            if status != BEAM_OK {
+                *load = BeamLoad::default();
+            }
+        }
         self.failures.clear();
         self.times = PhaseTimes::default();
     }
@@ -783,5 +760,220 @@ impl Simulation {
     /// Number of neighbour-list builds so far.
     pub fn neighbor_builds(&self) -> u64 {
         self.neighbors.as_ref().map_or(0, |nl| nl.builds)
+    }
+}
+
+/// One block of the beam pass (`Simulation::beam_pass`), four beams at a time where the CPU has
+/// AVX: the lanes give the same bits on either path (`engine::lanes`), so the choice is free.
+fn beam_block(
+    lo: usize,
+    loads: &mut [BeamLoad],
+    status: &mut [u8],
+    pos: &[Vec3],
+    rot: &[Mat3],
+    beams: &Beams,
+    bp: &BeamPhysics,
+) -> usize {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked on the line above.
+        return unsafe { beam_block_avx2(lo, loads, status, pos, rot, beams, bp) };
+    }
+    beam_block_lanes::<f64>(lo, loads, status, pos, rot, beams, bp)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn beam_block_avx2(
+    lo: usize,
+    loads: &mut [BeamLoad],
+    status: &mut [u8],
+    pos: &[Vec3],
+    rot: &[Mat3],
+    beams: &Beams,
+    bp: &BeamPhysics,
+) -> usize {
+    beam_block_lanes::<super::lanes::F4>(lo, loads, status, pos, rot, beams, bp)
+}
+
+/// The intact beams of a block, `L::WIDTH` at a time; a last, partial group repeats its final
+/// beam in the spare lanes and drops their results.
+#[inline(always)]
+fn beam_block_lanes<L: Lane>(
+    lo: usize,
+    loads: &mut [BeamLoad],
+    status: &mut [u8],
+    pos: &[Vec3],
+    rot: &[Mat3],
+    beams: &Beams,
+    bp: &BeamPhysics,
+) -> usize {
+    let mut group = [0usize; 4];
+    let (mut filled, mut breaking) = (0, 0);
+    for o in 0..status.len() {
+        if status[o] != BEAM_OK {
+            continue;
+        }
+        group[filled] = o;
+        filled += 1;
+        if filled == L::WIDTH {
+            breaking += beam_group::<L>(lo, &group, L::WIDTH, loads, status, pos, rot, beams, bp);
+            filled = 0;
+        }
+    }
+    if filled > 0 {
+        let last = group[filled - 1];
+        group[filled..].fill(last);
+        breaking += beam_group::<L>(lo, &group, filled, loads, status, pos, rot, beams, bp);
+    }
+    breaking
+}
+
+/// Deformation, failure check and load of one lane group of beams (block offsets `group`, the
+/// first `live` of them real).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn beam_group<L: Lane>(
+    lo: usize,
+    group: &[usize; 4],
+    live: usize,
+    loads: &mut [BeamLoad],
+    status: &mut [u8],
+    pos: &[Vec3],
+    rot: &[Mat3],
+    beams: &Beams,
+    bp: &BeamPhysics,
+) -> usize {
+    let k: [usize; 4] = std::array::from_fn(|l| lo + group[l]);
+    let ends: [[usize; 2]; 4] = std::array::from_fn(|l| beams.ends[k[l]].map(|e| e as usize));
+    let end = |side: usize| V3::<L>::gather(|l| pos[ends[l][side]]);
+    let frame = |side: usize| M3::<L>::gather(|l| rot[ends[l][side]]);
+    let body = |v: &[[Vec3; 2]], side: usize| V3::<L>::gather(|l| v[k[l]][side]);
+    let def = beam::deformation_lanes(
+        &end(0),
+        &end(1),
+        &frame(0),
+        &frame(1),
+        &[body(&beams.axis_body, 0), body(&beams.axis_body, 1)],
+        &[body(&beams.ref_body, 0), body(&beams.ref_body, 1)],
+        L::from_fn(|l| beams.rest_length[k[l]]),
+    );
+    let terms = bp.failure.map(|rule| {
+        beam::failure_terms_lanes(
+            &def,
+            L::from_fn(|l| beams.strain_threshold[k[l]]),
+            L::from_fn(|l| beams.bending_threshold[k[l]]),
+            rule,
+        )
+    });
+    let load = beam::load_lanes(&bp.section, &def);
+    let mut breaking = 0;
+    for (l, &o) in group.iter().enumerate().take(live) {
+        if terms.is_some_and(|t| t.lane(l).fails()) {
+            status[o] = BEAM_BREAKING;
+            loads[o] = BeamLoad::default();
+            breaking += 1;
+        } else {
+            loads[o] = load.lane(l);
+        }
+    }
+    breaking
+}
+
+#[cfg(test)]
+mod tests {
+    use rand::{Rng, SeedableRng};
+
+    use super::*;
+    use crate::engine::math::quat_from_rotation_vector;
+
+    /// The vector beam pass gives, beam by beam, the bits of the scalar `beam::deformation`,
+    /// `failure_terms` and `load`: on lanes that take the series and lanes redone with `atan2`
+    /// (end rotations up to 0.2 rad, beyond the series' 0.05), on breaking beams, and in a last,
+    /// partial group (203 beams, 50 of them already broken).
+    #[test]
+    fn beam_pass_matches_the_scalar_kernel_bitwise() {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let mut particles = Particles::default();
+        for _ in 0..60 {
+            let x = Vec3::new(rng.random(), rng.random(), rng.random()) * 2e-3;
+            particles.push(2.5e-4, 3000.0, x, Vec3::zeros(), Vec3::zeros());
+        }
+        let mut beams = Beams::default();
+        while beams.len() < 203 {
+            let (i, j) = (rng.random_range(0..60), rng.random_range(0..60));
+            if i != j {
+                beams.push_unstressed(&particles, i, j, rng.random_range(0.002..0.04), rng.random_range(0.01..0.1));
+            }
+        }
+        for k in (0..203).step_by(4) {
+            beams.intact[k] = false;
+        }
+        for i in 0..60 {
+            particles.pos[i] += Vec3::new(rng.random(), rng.random(), rng.random()) * 1e-5;
+            let angle = if i % 3 == 0 { 0.2 } else { 0.02 };
+            let axis = Vec3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            particles.quat[i] = quat_from_rotation_vector(&(axis.normalize() * angle));
+            particles.rot[i] = rotation_matrix(&particles.quat[i]);
+        }
+        let section = BeamSection::circular(5e-4, 6e9, 6e9, 6.0).with_shear_flexibility(1.0);
+        let bp = BeamPhysics { section, failure: Some(CompressionRule::Symmetric) };
+        let physics = Physics {
+            time_step_s: 1e-9,
+            scheme: Scheme::Verlet,
+            gear_c0: GearC0::ThreeSixteenths,
+            beams: Some(bp),
+            pair_contact: None,
+            plate: None,
+            background_damping_per_s: None,
+        };
+        let intact = beams.intact.clone();
+        // `new` evaluates the forces once and so breaks beams already; undo that.
+        let mut sim = Simulation::new(physics, particles, beams, Loads::default());
+        sim.beams.intact = intact;
+        for (k, s) in sim.beam_status.iter_mut().enumerate() {
+            *s = if sim.beams.intact[k] { BEAM_OK } else { BEAM_BROKEN };
+        }
+        sim.beam_load.fill(BeamLoad::default());
+        let breaking = sim.beam_pass(&bp);
+        let (p, b) = (&sim.particles, &sim.beams);
+        let bits = |v: Vec3| [v.x, v.y, v.z].map(f64::to_bits);
+        let (mut expected_breaking, mut exact_kept) = (0, 0);
+        for k in 0..b.len() {
+            let [i, j] = b.ends[k].map(|e| e as usize);
+            let def = beam::deformation(
+                &p.pos[i],
+                &p.pos[j],
+                &p.rot[i],
+                &p.rot[j],
+                &b.axis_body[k],
+                &b.ref_body[k],
+                b.rest_length[k],
+            );
+            let exact = def.theta_sq_rad2.iter().any(|&t2| t2 > 0.05f64.powi(2));
+            let fails =
+                beam::failure_terms(&def, b.strain_threshold[k], b.bending_threshold[k], CompressionRule::Symmetric)
+                    .fails();
+            let got = &sim.beam_load[k];
+            if !b.intact[k] {
+                assert_eq!(sim.beam_status[k], BEAM_BROKEN);
+                assert_eq!(bits(got.force_j), [0; 3], "beam {k} broken before");
+            } else if fails {
+                expected_breaking += 1;
+                assert_eq!(sim.beam_status[k], BEAM_BREAKING, "beam {k}");
+                assert_eq!(bits(got.force_j), [0; 3]);
+            } else {
+                assert_eq!(sim.beam_status[k], BEAM_OK, "beam {k}");
+                exact_kept += exact as usize;
+                let want = beam::load(&section, &def, b.rest_length[k]);
+                assert_eq!(bits(got.force_j), bits(want.force_j), "force of beam {k}");
+                assert_eq!(bits(got.torque[0]), bits(want.torque[0]), "torque i of beam {k}");
+                assert_eq!(bits(got.torque[1]), bits(want.torque[1]), "torque j of beam {k}");
+            }
+        }
+        assert_eq!(breaking, expected_breaking);
+        // The cases above all occur.
+        assert!(breaking > 0 && breaking < 150, "{breaking} breaking");
+        assert!(exact_kept > 0, "no intact beam took the atan2 path");
     }
 }
