@@ -483,7 +483,9 @@ impl Simulation {
                         for &e in beam_adj.of(k) {
                             let load = &beam_load[(e / 2) as usize];
                             let side = (e % 2) as usize;
-                            force += if side == 0 { -load.force_j } else { load.force_j };
+                            // End i gets −F_j: a product by ∓1 instead of a branch, which the
+                            // random sides would mispredict (the same bits: x·(−1) = −x).
+                            force += load.force_j * (2.0 * side as f64 - 1.0);
                             torque += load.torque[side];
                         }
                     }
@@ -494,7 +496,7 @@ impl Simulation {
                             }
                             let load = &loads[(e / 2) as usize];
                             let side = (e % 2) as usize;
-                            force += if side == 0 { -load.force_j } else { load.force_j };
+                            force += load.force_j * (2.0 * side as f64 - 1.0);
                             torque += load.torque[side];
                         }
                     }
