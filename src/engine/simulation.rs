@@ -846,8 +846,10 @@ fn beam_group<L: Lane>(
     beams: &Beams,
     bp: &BeamPhysics,
 ) -> usize {
-    let k: [usize; 4] = std::array::from_fn(|l| lo + group[l]);
-    let ends: [[usize; 2]; 4] = std::array::from_fn(|l| beams.ends[k[l]].map(|e| e as usize));
+    // Only the first `L::WIDTH` entries are read; the rest stay 0 (a constant the compiler drops).
+    let k: [usize; 4] = std::array::from_fn(|l| if l < L::WIDTH { lo + group[l] } else { 0 });
+    let ends: [[usize; 2]; 4] =
+        std::array::from_fn(|l| if l < L::WIDTH { beams.ends[k[l]].map(|e| e as usize) } else { [0; 2] });
     let end = |side: usize| V3::<L>::gather(|l| pos[ends[l][side]]);
     let frame = |side: usize| M3::<L>::gather(|l| rot[ends[l][side]]);
     let body = |v: &[[Vec3; 2]], side: usize| V3::<L>::gather(|l| v[k[l]][side]);

@@ -277,7 +277,7 @@ impl Default for Contact {
             damping: DampingSpec::Rate { gamma_n_per_s: 0.25 },
             friction_coefficient: 1.0,
             gamma_t_per_s: 0.05,
-            skin_m: 50e-6,
+            skin_m: 100e-6,
             between_bonded: false,
         }
     }
