@@ -595,7 +595,16 @@ impl Simulation {
                 && p.vel[i].iter().all(|x| x.is_finite())
                 && p.angvel[i].iter().all(|x| x.is_finite()))
         };
-        let first_bad = (0..p.len()).into_par_iter().find_first(|&i| bad(i));
+        // Per block, Σ 0·x over every component is 0 unless some x is ±∞ or NaN (0·∞ is NaN, and
+        // NaN survives the sum): one branch-free, vectorised pass; only a bad block is searched
+        // particle by particle.
+        let first_bad = (p.pos.par_chunks(BLOCK), p.vel.par_chunks(BLOCK), p.angvel.par_chunks(BLOCK))
+            .into_par_iter()
+            .position_first(|(x, v, w)| {
+                let zero = |a: &[Vec3]| a.iter().fold(0.0, |s, a| s + (a.x * 0.0 + a.y * 0.0 + a.z * 0.0));
+                zero(x) + zero(v) + zero(w) != 0.0
+            })
+            .and_then(|b| (b * BLOCK..p.len()).find(|&i| bad(i)));
         match first_bad {
             None => Ok(()),
             Some(i) => Err(NonFinite {
@@ -890,6 +899,35 @@ mod tests {
 
     use super::*;
     use crate::engine::math::quat_from_rotation_vector;
+
+    /// The finiteness check names the first particle with a non-finite position, velocity or
+    /// angular velocity, in whichever block it lies, and lets huge finite values pass.
+    #[test]
+    fn finiteness_check_finds_the_first_bad_particle() {
+        let mut particles = Particles::default();
+        for i in 0..5000 {
+            particles.push(2.5e-4, 3000.0, Vec3::new(i as f64 * 1e-3, 0.0, 0.0), Vec3::zeros(), Vec3::zeros());
+        }
+        let physics = Physics {
+            time_step_s: 1e-9,
+            scheme: Scheme::Verlet,
+            gear_c0: GearC0::ThreeSixteenths,
+            beams: None,
+            pair_contact: None,
+            plate: None,
+            background_damping_per_s: None,
+        };
+        let mut sim = Simulation::new(physics, particles, Beams::default(), Loads::default());
+        sim.particles.vel[10].x = 1e300;
+        sim.particles.angvel[4000].z = -1e300;
+        assert!(sim.check_finite().is_ok());
+        sim.particles.angvel[4321].y = f64::NAN;
+        assert_eq!(sim.check_finite().map_err(|e| e.particle), Err(4321));
+        sim.particles.pos[2100].z = f64::INFINITY;
+        assert_eq!(sim.check_finite().map_err(|e| e.particle), Err(2100));
+        sim.particles.vel[2099].x = f64::NEG_INFINITY;
+        assert_eq!(sim.check_finite().map_err(|e| e.particle), Err(2099));
+    }
 
     /// The vector beam pass gives, beam by beam, the bits of the scalar `beam::deformation`,
     /// `failure_terms` and `load`: on lanes that take the series and lanes redone with `atan2`
