@@ -344,7 +344,7 @@ impl Simulation {
             .par_chunks_mut(BLOCK)
             .zip(self.beam_status.par_chunks_mut(BLOCK))
             .enumerate()
-            .map(|(c, (loads, status))| beam_block(c * BLOCK, loads, status, pos, rot, b, bp))
+            .map(|(c, (loads, status))| beam_block(c * BLOCK, loads, status, BeamPassInput { pos, rot, beams: b, bp }))
             .sum()
     }
 
@@ -774,51 +774,36 @@ impl Simulation {
     }
 }
 
+/// What every block of the beam pass reads.
+#[derive(Clone, Copy)]
+struct BeamPassInput<'a> {
+    pos: &'a [Vec3],
+    rot: &'a [Mat3],
+    beams: &'a Beams,
+    bp: &'a BeamPhysics,
+}
+
 /// One block of the beam pass (`Simulation::beam_pass`), four beams at a time where the CPU has
 /// AVX: the lanes give the same bits on either path (`engine::lanes`), so the choice is free.
-fn beam_block(
-    lo: usize,
-    loads: &mut [BeamLoad],
-    status: &mut [u8],
-    pos: &[Vec3],
-    rot: &[Mat3],
-    beams: &Beams,
-    bp: &BeamPhysics,
-) -> usize {
+fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked on the line above.
-        return unsafe { beam_block_avx2(lo, loads, status, pos, rot, beams, bp) };
+        return unsafe { beam_block_avx2(lo, loads, status, input) };
     }
-    beam_block_lanes::<f64>(lo, loads, status, pos, rot, beams, bp)
+    beam_block_lanes::<f64>(lo, loads, status, input)
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn beam_block_avx2(
-    lo: usize,
-    loads: &mut [BeamLoad],
-    status: &mut [u8],
-    pos: &[Vec3],
-    rot: &[Mat3],
-    beams: &Beams,
-    bp: &BeamPhysics,
-) -> usize {
-    beam_block_lanes::<super::lanes::F4>(lo, loads, status, pos, rot, beams, bp)
+fn beam_block_avx2(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+    beam_block_lanes::<super::lanes::F4>(lo, loads, status, input)
 }
 
 /// The intact beams of a block, `L::WIDTH` at a time; a last, partial group repeats its final
 /// beam in the spare lanes and drops their results.
 #[inline(always)]
-fn beam_block_lanes<L: Lane>(
-    lo: usize,
-    loads: &mut [BeamLoad],
-    status: &mut [u8],
-    pos: &[Vec3],
-    rot: &[Mat3],
-    beams: &Beams,
-    bp: &BeamPhysics,
-) -> usize {
+fn beam_block_lanes<L: Lane>(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
     let mut group = [0usize; 4];
     let (mut filled, mut breaking) = (0, 0);
     for o in 0..status.len() {
@@ -828,14 +813,14 @@ fn beam_block_lanes<L: Lane>(
         group[filled] = o;
         filled += 1;
         if filled == L::WIDTH {
-            breaking += beam_group::<L>(lo, &group, L::WIDTH, loads, status, pos, rot, beams, bp);
+            breaking += beam_group::<L>(lo, &group, L::WIDTH, loads, status, input);
             filled = 0;
         }
     }
     if filled > 0 {
         let last = group[filled - 1];
         group[filled..].fill(last);
-        breaking += beam_group::<L>(lo, &group, filled, loads, status, pos, rot, beams, bp);
+        breaking += beam_group::<L>(lo, &group, filled, loads, status, input);
     }
     breaking
 }
@@ -843,18 +828,15 @@ fn beam_block_lanes<L: Lane>(
 /// Deformation, failure check and load of one lane group of beams (block offsets `group`, the
 /// first `live` of them real).
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn beam_group<L: Lane>(
     lo: usize,
     group: &[usize; 4],
     live: usize,
     loads: &mut [BeamLoad],
     status: &mut [u8],
-    pos: &[Vec3],
-    rot: &[Mat3],
-    beams: &Beams,
-    bp: &BeamPhysics,
+    input: BeamPassInput,
 ) -> usize {
+    let BeamPassInput { pos, rot, beams, bp } = input;
     // Only the first `L::WIDTH` entries are read; the rest stay 0 (a constant the compiler drops).
     let k: [usize; 4] = std::array::from_fn(|l| if l < L::WIDTH { lo + group[l] } else { 0 });
     let ends: [[usize; 2]; 4] =
