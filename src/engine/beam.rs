@@ -22,6 +22,10 @@
 //! the mismatch at 6·EI/L·θ²), which shows as an energy drift linear in the deformation
 //! amplitude in undamped 3D runs (tests/conservation.rs). The y–z components of φ in §2.2 only enter through φ_i + φ_j, |φ|² and φ_i·φ_j, so no
 //! beam frame has to be carried for bending; the reference directions u_p are needed for torsion.
+//!
+//! The kernel is written once over a number type `Lane` (`engine::lanes`): the functions without
+//! `_lanes` are its scalar case, and the beam pass runs it on four beams per AVX register, with
+//! the same bits.
 
 use super::lanes::{Lane, M3, V3};
 use super::math::{Mat3, Vec3};
@@ -189,18 +193,18 @@ pub struct BeamDeformationLanes<L: Lane> {
 }
 
 impl BeamDeformationLanes<f64> {
+    /// One scalar deformation as the single lane of `f64`.
     fn one(d: &BeamDeformation) -> Self {
         let v = |v: Vec3| V3::gather(|_| v);
-        let f = |x: f64| x;
         Self {
             axis: v(d.axis),
-            length_m: f(d.length_m),
-            strain: f(d.strain),
+            length_m: d.length_m,
+            strain: d.strain,
             phi: d.phi.map(v),
-            theta_sq_rad2: d.theta_sq_rad2.map(f),
-            twist_rad: f(d.twist_rad),
-            inv_length_per_m: f(d.inv_length_per_m),
-            inv_rest_length_per_m: f(d.inv_rest_length_per_m),
+            theta_sq_rad2: d.theta_sq_rad2,
+            twist_rad: d.twist_rad,
+            inv_length_per_m: d.inv_length_per_m,
+            inv_rest_length_per_m: d.inv_rest_length_per_m,
         }
     }
 }
