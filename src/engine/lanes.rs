@@ -56,7 +56,7 @@ impl Lane for f64 {
 }
 
 #[cfg(target_arch = "x86_64")]
-pub use avx::F4;
+pub(crate) use avx::F4;
 
 #[cfg(target_arch = "x86_64")]
 mod avx {
@@ -69,7 +69,8 @@ mod avx {
     ///
     /// Only code that runs after `is_x86_feature_detected!("avx")` (in practice: inlined into a
     /// `#[target_feature(enable = "avx2")]` function called after that check) may create one:
-    /// the operations below use AVX instructions without checking again.
+    /// the operations below use AVX instructions without checking again. That is why the type is
+    /// crate-private: its one user is the beam pass, behind that check.
     #[derive(Clone, Copy, Debug)]
     pub struct F4(__m256d);
 
