@@ -784,7 +784,7 @@ struct BeamPassInput<'a> {
 }
 
 /// One block of the beam pass (`Simulation::beam_pass`), four beams at a time where the CPU has
-/// AVX: the lanes give the same bits on either path (`engine::lanes`), so the choice is free.
+/// AVX2: the lanes give the same bits on either path (`engine::lanes`), so the choice is free.
 fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
@@ -804,6 +804,7 @@ fn beam_block_avx2(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: 
 /// beam in the spare lanes and drops their results.
 #[inline(always)]
 fn beam_block_lanes<L: Lane>(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+    const { assert!(L::WIDTH <= 4, "a lane group holds at most four beams") };
     let mut group = [0usize; 4];
     let (mut filled, mut breaking) = (0, 0);
     for o in 0..status.len() {
