@@ -915,7 +915,7 @@ mod tests {
     /// The vector beam pass gives, beam by beam, the bits of the scalar `beam::deformation`,
     /// `failure_terms` and `load`: on lanes that take the series and lanes redone with `atan2`
     /// (end rotations up to 0.2 rad, beyond the series' 0.05), on breaking beams, and in a last,
-    /// partial group (203 beams, 50 of them already broken).
+    /// partial group (203 beams, 51 of them already broken).
     #[test]
     fn beam_pass_matches_the_scalar_kernel_bitwise() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
