@@ -915,7 +915,8 @@ mod tests {
     /// The vector beam pass gives, beam by beam, the bits of the scalar `beam::deformation`,
     /// `failure_terms` and `load`: on lanes that take the series and lanes redone with `atan2`
     /// (end rotations up to 0.2 rad, beyond the series' 0.05), on breaking beams, and in a last,
-    /// partial group (203 beams, 51 of them already broken).
+    /// partial group (203 beams, 41 of them already broken: 162 intact, two beams past the last full
+    /// group).
     #[test]
     fn beam_pass_matches_the_scalar_kernel_bitwise() {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
@@ -928,12 +929,16 @@ mod tests {
         while beams.len() < 203 {
             let (i, j) = (rng.random_range(0..60), rng.random_range(0..60));
             if i != j {
-                beams.push_unstressed(&particles, i, j, rng.random_range(0.002..0.04), rng.random_range(0.01..0.1));
+                // Every third beam bends far (0.5 rad) before it breaks, so that intact beams take
+                // the atan2 path too.
+                let theta_th = if beams.len() % 3 == 0 { 0.5 } else { rng.random_range(0.01..0.1) };
+                beams.push_unstressed(&particles, i, j, rng.random_range(0.002..0.04), theta_th);
             }
         }
-        for k in (0..203).step_by(4) {
+        for k in (0..203).step_by(5) {
             beams.intact[k] = false;
         }
+        assert_eq!(beams.intact.iter().filter(|&&ok| ok).count() % 4, 2, "a partial last group");
         for i in 0..60 {
             particles.pos[i] += Vec3::new(rng.random(), rng.random(), rng.random()) * 1e-5;
             let angle = if i % 3 == 0 { 0.2 } else { 0.02 };
