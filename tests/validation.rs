@@ -342,3 +342,26 @@ fn check_prints_every_problem_and_fails() {
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("ok (2 particles, 1 beams"));
 }
+
+/// Every impact scene shipped in `scenes/` loads and builds, its specimen hash included (the sweep
+/// and study files there have their own format and tests, tests/sweep.rs).
+#[test]
+fn every_shipped_scene_builds() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("scenes");
+    let mut scenes: Vec<PathBuf> = std::fs::read_dir(&dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .filter(|p| {
+            let name = p.file_name().unwrap().to_string_lossy();
+            !name.starts_with("sweep-") && !name.starts_with("study-")
+        })
+        .collect();
+    scenes.sort();
+    assert!(scenes.len() >= 7, "{scenes:?}");
+    for path in &scenes {
+        let built = Scene::load(path).and_then(|s| build(&s)).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        assert!(!built.particles.is_empty(), "{}", path.display());
+    }
+}
