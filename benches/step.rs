@@ -8,7 +8,9 @@
 //!
 //! `SONOFRAG_BENCH_STEPS` sets the steps per window (default 200), `SONOFRAG_BENCH_SCENE` another
 //! scene file. `SONOFRAG_BENCH_FILE_ORDER=1` puts the particles back in the specimen file's order
-//! before timing (the A/B of `engine::layout`'s Morton order).
+//! before timing (the A/B of `engine::layout`'s Morton order). The loop steps on an engine-pool
+//! worker, as the CLI does; `SONOFRAG_BENCH_OUTSIDE_POOL=1` steps from the main thread instead
+//! (the A/B of `engine::pool`).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -27,6 +29,15 @@ fn ms(d: Duration, steps: u64) -> f64 {
 }
 
 fn main() {
+    if std::env::var("SONOFRAG_BENCH_OUTSIDE_POOL").is_ok_and(|v| v == "1") {
+        println!("(stepping from outside the pool)");
+        bench();
+    } else {
+        sonofrag::engine::pool::on_worker(bench);
+    }
+}
+
+fn bench() {
     let steps: u64 = std::env::var("SONOFRAG_BENCH_STEPS").ok().and_then(|s| s.parse().ok()).unwrap_or(200);
     let path = std::env::var("SONOFRAG_BENCH_SCENE")
         .map(PathBuf::from)

@@ -272,7 +272,12 @@ fn main() -> ExitCode {
             return ExitCode::FAILURE;
         }
     }
-    match cli.command {
+    // Every command that steps a simulation does so on an engine-pool worker (engine::pool).
+    sonofrag::engine::pool::on_worker(|| run_command(cli.command))
+}
+
+fn run_command(command: Command) -> ExitCode {
+    match command {
         Command::Specimen { out, seed, shape, recipe, diameter_m, quiet } => {
             use sonofrag::specimen::recipe::{RecipeShape, command};
             let shape = shape.map(|s| if s == "bar" { RecipeShape::Bar } else { RecipeShape::Sphere });

@@ -231,7 +231,10 @@ impl<L: Lane> M3<L> {
         for (l, a) in a.iter_mut().enumerate().take(L::WIDTH) {
             *a = f(l);
         }
-        Self { m: std::array::from_fn(|r| std::array::from_fn(|c| L::from_fn(|l| a[l][(r, c)]))) }
+        // Spelled out rather than `std::array::from_fn`, which is only `#[inline]`: once the
+        // inliner gives up on it, its closures lose AVX and every lane insert becomes a call.
+        let e = |r: usize, c: usize| L::from_fn(|l| a[l][(r, c)]);
+        Self { m: [[e(0, 0), e(0, 1), e(0, 2)], [e(1, 0), e(1, 1), e(1, 2)], [e(2, 0), e(2, 1), e(2, 2)]] }
     }
 
     /// M·v row by row, ((m_r0·v_x + m_r1·v_y) + m_r2·v_z): the order of nalgebra's gemv, which adds

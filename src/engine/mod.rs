@@ -10,6 +10,7 @@ pub mod lanes;
 pub mod layout;
 pub mod math;
 pub mod neighbors;
+pub mod pool;
 pub mod reduce;
 pub mod simulation;
 pub mod state;
