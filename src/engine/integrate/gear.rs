@@ -49,6 +49,22 @@ fn taylor<T: Copy + std::ops::AddAssign>(r: &mut [T; 6]) {
     }
 }
 
+/// `x`, or 0 where |x| is below the smallest normal f64 (2.2·10⁻³⁰⁸).
+///
+/// The translational r2..r5 of a particle that no force reaches (a fragment in flight) decay
+/// geometrically, step after step, through the subnormal range; on x86 every operation with a
+/// subnormal result costs a microcode assist of ~100 cycles, which made the corrector 2.3×
+/// slower late in the default run (docs/performance.md, session 7). Flushed, they reach an exact
+/// 0 and stay there. A subnormal is below half an ulp of any position or velocity it could be
+/// added to, so no particle's state changes by it (the default run's final state is
+/// byte-identical). The flush is done here, not by the CPU's FTZ/DAZ mode, so that every thread
+/// and every caller computes the same bits. The rotational q1..q5 need none: a free sphere
+/// keeps its spin, and q(t) of a steady rotation has no vanishing derivative.
+#[inline(always)]
+fn flush_subnormal(x: f64) -> f64 {
+    if x.abs() < f64::MIN_POSITIVE { 0.0 } else { x }
+}
+
 /// q̈ from the state and the torque (lab frame).
 #[inline]
 fn quat_second_derivative(q: &Quat, q_dot: &Quat, angacc_lab: &Vec3) -> Quat {
@@ -158,7 +174,7 @@ impl Gear6 {
                 *x += delta * c[0];
                 *v += delta * (c[1] * inv_dt);
                 for k in 0..4 {
-                    th[k] += delta * c[k + 2];
+                    th[k] = (th[k] + delta * c[k + 2]).map(flush_subnormal);
                 }
                 let q_dot = qh[0] * inv_dt;
                 let q_ddot = quat_second_derivative(q, &q_dot, &(t / *inertia));
@@ -173,5 +189,37 @@ impl Gear6 {
                 qh[0] -= *q * radial;
                 *w = lab_angular_velocity(q, &(qh[0] * inv_dt));
             });
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A particle in free flight that left a contact with non-zero r2..r5: its history decays to
+    /// exact zeros, never through subnormals (which cost ~100 cycles an operation), while it
+    /// comes within 1e-250 of them, so the flush is what keeps it out of that range.
+    #[test]
+    fn a_free_particle_history_reaches_zero_without_subnormals() {
+        let mut p = Particles::default();
+        p.push(2.5e-4, 3000.0, Vec3::new(1e-3, 2e-3, 3e-3), Vec3::new(10.0, -20.0, 5.0), Vec3::new(1e3, 0.0, 0.0));
+        p.update_rotations();
+        let dt = 3e-9;
+        let mut gear = Gear6::new(&p, dt, GearC0::ThreeSixteenths);
+        gear.translation[0] = [Vec3::repeat(1e-12), Vec3::repeat(-3e-13), Vec3::repeat(2e-14), Vec3::repeat(-1e-15)];
+        let (mut smallest, mut steps_to_zero) = (f64::INFINITY, None);
+        for step in 0..200_000 {
+            gear.predict(&mut p, dt);
+            gear.correct(&mut p, dt);
+            let values = gear.translation[0].iter().flat_map(|v| v.iter().copied()).collect::<Vec<_>>();
+            assert!(values.iter().all(|x| !x.is_subnormal()), "step {step}: {values:?}");
+            smallest = values.iter().map(|x| x.abs()).filter(|&x| x > 0.0).fold(smallest, f64::min);
+            if values.iter().all(|&x| x == 0.0) {
+                steps_to_zero = Some(step);
+                break;
+            }
+        }
+        assert!(steps_to_zero.is_some(), "r2..r5 did not reach zero");
+        assert!(smallest < 1e-250, "the decay stopped at {smallest:e}, short of the subnormal range");
     }
 }
