@@ -839,9 +839,11 @@ fn beam_group<L: Lane>(
 ) -> usize {
     let BeamPassInput { pos, rot, beams, bp } = input;
     // Only the first `L::WIDTH` entries are read; the rest stay 0 (a constant the compiler drops).
-    let k: [usize; 4] = std::array::from_fn(|l| if l < L::WIDTH { lo + group[l] } else { 0 });
-    let ends: [[usize; 2]; 4] =
-        std::array::from_fn(|l| if l < L::WIDTH { beams.ends[k[l]].map(|e| e as usize) } else { [0; 2] });
+    // Written out, not `std::array::from_fn` (only `#[inline]`; see `M3::gather`).
+    let index = |l: usize| if l < L::WIDTH { lo + group[l] } else { 0 };
+    let k: [usize; 4] = [index(0), index(1), index(2), index(3)];
+    let end_of = |l: usize| if l < L::WIDTH { beams.ends[k[l]].map(|e| e as usize) } else { [0; 2] };
+    let ends: [[usize; 2]; 4] = [end_of(0), end_of(1), end_of(2), end_of(3)];
     let end = |side: usize| V3::<L>::gather(|l| pos[ends[l][side]]);
     let frame = |side: usize| M3::<L>::gather(|l| rot[ends[l][side]]);
     let body = |v: &[[Vec3; 2]], side: usize| V3::<L>::gather(|l| v[k[l]][side]);
