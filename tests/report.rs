@@ -18,7 +18,7 @@ fn sweep(dir: &Path, realizations: usize, set: &str, parameters: &str) -> PathBu
         "base_scene = {BASE:?}\nrealizations = {realizations}\nseed = 11\n\n[set]\nend.time_s = 3e-6\n\
          output.recorders = [\"parquet\", \"analysis\"]\noutput.final_state = false\n{set}\n\n{parameters}"
     );
-    cli::run_sweep_text(&dir, &text)
+    cli::run_sweep_text(dir, &text)
 }
 
 /// The two sweeps, run once for all tests of this file: static, 2 velocities × 2 realizations;

@@ -159,8 +159,8 @@ impl BeamAdjacency {
         let mut fill = count;
         let mut entries = vec![0u32; 2 * beams.len()];
         for (b, e) in beams.ends.iter().enumerate() {
-            for side in 0..2 {
-                let p = e[side] as usize;
+            for (side, &end) in e.iter().enumerate() {
+                let p = end as usize;
                 entries[fill[p] as usize] = (2 * b + side) as u32;
                 fill[p] += 1;
             }

@@ -94,6 +94,10 @@ fn blocks_the_state(e: &SceneError) -> bool {
         || e.field == "particles.random_rotation"
 }
 
+/// A bulk source of particles and beams: spheres (radius \[m], centre), the bonded pairs, and the
+/// strain and bending thresholds stored with them, if any.
+type BulkSource = (Vec<(f64, Vec3)>, Vec<[usize; 2]>, Option<(Vec<f64>, Vec<f64>)>);
+
 fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     let mut errors = validate(scene).err().map_or_else(Vec::new, |e| e.0);
     if errors.iter().any(blocks_the_state) {
@@ -104,7 +108,7 @@ fn build_unlocated(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
     // A bulk source: spheres (radius, centre), bonded pairs, and thresholds stored with them.
     let mut specimen_hash = None;
     let mut spatial_order = None;
-    let mut bulk: Option<(Vec<(f64, Vec3)>, Vec<[usize; 2]>, Option<(Vec<f64>, Vec<f64>)>)> = None;
+    let mut bulk: Option<BulkSource> = None;
     if let Some(lb) = &scene.particles.lattice_ball {
         let (sites, pairs) = lattice_ball(lb.diameter_m, lb.spacing_m);
         bulk = Some((sites.into_iter().map(|s| (0.5 * lb.spacing_m, s)).collect(), pairs, None));

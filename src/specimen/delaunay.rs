@@ -75,6 +75,8 @@ fn bounding_box(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
     (lo, hi)
 }
 
+// `!(a > b)` on purpose: a NaN extent fails the check too.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 fn check_input(points_m: &[[f64; 3]]) -> Result<([f64; 3], f64), SpecimenError> {
     if points_m.len() < 5 {
         // Qhull's 4D lifted hull needs five points for an initial simplex.
@@ -206,7 +208,7 @@ pub fn convex_hull_volume_m3(points_m: &[[f64; 3]]) -> Result<f64, SpecimenError
     let c = points_m.iter().fold([0.0; 3], |acc, p| [acc[0] + p[0] / n, acc[1] + p[1] / n, acc[2] + p[2] / n]);
     let qh = qhull::Qh::builder()
         .triangulate(true)
-        .build_from_iter(points_m.iter().map(|p| *p))
+        .build_from_iter(points_m.iter().copied())
         .map_err(|e| SpecimenError::Delaunay(format!("qhull convex hull: {e}")))?;
     let mut vol = 0.0;
     for f in qh.facets() {

@@ -148,6 +148,8 @@ fn minimum_image(mut d: Vec3, l: f64) -> Vec3 {
 /// Evolves the lattice in `pos_m` (centres inside the box) through the gas (model.md §7 step 2)
 /// and the collapse (step 3); returns the final positions and what happened. `bars` are the
 /// progress bars of the two stages.
+// `!(a > b)` on purpose: a NaN box side is refused too.
+#[allow(clippy::neg_cmp_op_on_partial_ord)]
 pub fn gas_and_collapse(
     radius_m: &[f64],
     pos_m: &[[f64; 3]],

@@ -191,12 +191,11 @@ impl Recipe {
         check("ramp_beam_modulus_pa", self.ramp_beam_modulus_pa, 1e3, 1e12)?;
         check_count("ramp_stages", self.ramp_stages as u64, 1, 10_000)?;
         check_count("ramp_steps_per_stage", self.ramp_steps_per_stage, 1, 10_000_000)?;
-        if let Some(f) = self.max_beam_length_over_contact {
-            if f != f64::INFINITY {
-                check("max_beam_length_over_contact", f, 1.0, 10.0).map_err(|_| {
-                    SpecimenError::invalid("max_beam_length_over_contact", f.to_string(), "[1, 10] or inf")
-                })?;
-            }
+        if let Some(f) = self.max_beam_length_over_contact
+            && f != f64::INFINITY
+        {
+            check("max_beam_length_over_contact", f, 1.0, 10.0)
+                .map_err(|_| SpecimenError::invalid("max_beam_length_over_contact", f.to_string(), "[1, 10] or inf"))?;
         }
         Ok(())
     }

@@ -477,14 +477,14 @@ pub fn claim_out(plan: &Plan, out: &Path) -> Result<()> {
 pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<SweepReport> {
     let io = |p: &Path, e: std::io::Error| SweepError(format!("{}: {e}", p.display()));
     claim_out(plan, out)?;
-    if let Some(i) = options.only_point {
-        if i >= plan.points.len() {
-            return err(format!(
-                "--point = {i}: allowed 0 to {} (the sweep has {} points)",
-                plan.points.len().saturating_sub(1),
-                plan.points.len()
-            ));
-        }
+    if let Some(i) = options.only_point
+        && i >= plan.points.len()
+    {
+        return err(format!(
+            "--point = {i}: allowed 0 to {} (the sweep has {} points)",
+            plan.points.len().saturating_sub(1),
+            plan.points.len()
+        ));
     }
     let start = std::time::Instant::now();
     let total = if options.only_point.is_some() { plan.file.realizations } else { plan.total_runs() };

@@ -58,10 +58,10 @@ impl SlurmOptions {
         if !time_ok {
             return bad("slurm-time", &self.time_limit, "a Slurm time such as 30, 02:00:00 or 1-00:00:00");
         }
-        if let Some(p) = &self.partition {
-            if p.is_empty() || !p.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)) {
-                return bad("slurm-partition", p, "a partition name of letters, digits, '_', '-' or '.'");
-            }
+        if let Some(p) = &self.partition
+            && (p.is_empty() || !p.chars().all(|c| c.is_ascii_alphanumeric() || "_-.".contains(c)))
+        {
+            return bad("slurm-partition", p, "a partition name of letters, digits, '_', '-' or '.'");
         }
         Ok(())
     }
