@@ -4,6 +4,7 @@
 
 use rayon::prelude::*;
 
+use super::CHUNK;
 use crate::engine::math::{Quat, Vec3, lab_angular_velocity, pure, quat_derivative};
 use crate::engine::state::Particles;
 
@@ -142,20 +143,39 @@ impl Gear6 {
     /// parallel dispatch instead of two), with the rotation matrix of the predicted orientation.
     pub fn predict(&mut self, p: &mut Particles, dt: f64) {
         let inv_dt = 1.0 / dt;
-        ((&mut p.pos, &mut p.vel, &mut self.translation), (&mut p.quat, &mut p.angvel, &mut p.rot, &mut self.rotation))
+        let n = p.len();
+        (
+            (
+                p.pos[..n].par_chunks_mut(CHUNK),
+                p.vel[..n].par_chunks_mut(CHUNK),
+                self.translation[..n].par_chunks_mut(CHUNK),
+            ),
+            (
+                p.quat[..n].par_chunks_mut(CHUNK),
+                p.angvel[..n].par_chunks_mut(CHUNK),
+                p.rot[..n].par_chunks_mut(CHUNK),
+                self.rotation[..n].par_chunks_mut(CHUNK),
+            ),
+        )
             .into_par_iter()
             .for_each(|((x, v, th), (q, w, rot, qh))| {
-                let mut r = [*x, *v * dt, th[0], th[1], th[2], th[3]];
-                taylor(&mut r);
-                *x = r[0];
-                *v = r[1] * inv_dt;
-                th.copy_from_slice(&r[2..]);
-                let mut r = [*q, qh[0], qh[1], qh[2], qh[3], qh[4]];
-                taylor(&mut r);
-                *q = r[0];
-                qh.copy_from_slice(&r[1..]);
-                *w = lab_angular_velocity(q, &(qh[0] * inv_dt));
-                *rot = crate::engine::math::rotation_matrix(q);
+                let m = x.len();
+                let (v, th, q, w, rot, qh) =
+                    (&mut v[..m], &mut th[..m], &mut q[..m], &mut w[..m], &mut rot[..m], &mut qh[..m]);
+                for i in 0..m {
+                    let mut r = [x[i], v[i] * dt, th[i][0], th[i][1], th[i][2], th[i][3]];
+                    taylor(&mut r);
+                    x[i] = r[0];
+                    v[i] = r[1] * inv_dt;
+                    th[i].copy_from_slice(&r[2..]);
+                    let qhi = &mut qh[i];
+                    let mut r = [q[i], qhi[0], qhi[1], qhi[2], qhi[3], qhi[4]];
+                    taylor(&mut r);
+                    q[i] = r[0];
+                    qhi.copy_from_slice(&r[1..]);
+                    w[i] = lab_angular_velocity(&q[i], &(qhi[0] * inv_dt));
+                    rot[i] = crate::engine::math::rotation_matrix(&q[i]);
+                }
             });
     }
 
@@ -164,30 +184,49 @@ impl Gear6 {
         let c = self.coeff;
         let h2 = 0.5 * dt * dt;
         let inv_dt = 1.0 / dt;
+        let n = p.len();
         (
-            (&mut p.pos, &mut p.vel, &mut self.translation, (&p.force, &p.mass)),
-            (&mut p.quat, &mut p.angvel, &mut self.rotation, (&p.torque, &p.inertia)),
+            (
+                p.pos[..n].par_chunks_mut(CHUNK),
+                p.vel[..n].par_chunks_mut(CHUNK),
+                self.translation[..n].par_chunks_mut(CHUNK),
+                p.force[..n].par_chunks(CHUNK),
+                p.mass[..n].par_chunks(CHUNK),
+            ),
+            (
+                p.quat[..n].par_chunks_mut(CHUNK),
+                p.angvel[..n].par_chunks_mut(CHUNK),
+                self.rotation[..n].par_chunks_mut(CHUNK),
+                p.torque[..n].par_chunks(CHUNK),
+                p.inertia[..n].par_chunks(CHUNK),
+            ),
         )
             .into_par_iter()
-            .for_each(|((x, v, th, (f, m)), (q, w, qh, (t, inertia)))| {
-                let delta = f * (h2 / m) - th[0];
-                *x += delta * c[0];
-                *v += delta * (c[1] * inv_dt);
-                for k in 0..4 {
-                    th[k] = (th[k] + delta * c[k + 2]).map(flush_subnormal);
+            .for_each(|((x, v, th, f, mass), (q, w, qh, t, inertia))| {
+                let m = x.len();
+                let (v, th, f, mass) = (&mut v[..m], &mut th[..m], &f[..m], &mass[..m]);
+                let (q, w, qh, t, inertia) = (&mut q[..m], &mut w[..m], &mut qh[..m], &t[..m], &inertia[..m]);
+                for i in 0..m {
+                    let delta = f[i] * (h2 / mass[i]) - th[i][0];
+                    x[i] += delta * c[0];
+                    v[i] += delta * (c[1] * inv_dt);
+                    for k in 0..4 {
+                        th[i][k] = (th[i][k] + delta * c[k + 2]).map(flush_subnormal);
+                    }
+                    let qhi = &mut qh[i];
+                    let q_dot = qhi[0] * inv_dt;
+                    let q_ddot = quat_second_derivative(&q[i], &q_dot, &(t[i] / inertia[i]));
+                    let delta = q_ddot * h2 - qhi[1];
+                    q[i] += delta * c[0];
+                    for k in 0..5 {
+                        qhi[k] += delta * c[k + 1];
+                    }
+                    // Keep q on the unit sphere and q̇ tangent to it (q·q̇ = 0 for unit q).
+                    q[i] = q[i].normalize();
+                    let radial = q[i].coords.dot(&qhi[0].coords);
+                    qhi[0] -= q[i] * radial;
+                    w[i] = lab_angular_velocity(&q[i], &(qhi[0] * inv_dt));
                 }
-                let q_dot = qh[0] * inv_dt;
-                let q_ddot = quat_second_derivative(q, &q_dot, &(t / *inertia));
-                let delta = q_ddot * h2 - qh[1];
-                *q += delta * c[0];
-                for k in 0..5 {
-                    qh[k] += delta * c[k + 1];
-                }
-                // Keep q on the unit sphere and q̇ tangent to it (q·q̇ = 0 for unit q).
-                *q = q.normalize();
-                let radial = q.coords.dot(&qh[0].coords);
-                qh[0] -= *q * radial;
-                *w = lab_angular_velocity(q, &(qh[0] * inv_dt));
             });
     }
 }

@@ -3,6 +3,7 @@
 
 use rayon::prelude::*;
 
+use super::CHUNK;
 use crate::engine::math::{Vec3, quat_from_rotation_vector, rotation_matrix};
 use crate::engine::state::Particles;
 
@@ -31,26 +32,56 @@ impl Verlet {
     /// Half kick with the old accelerations, then a full drift.
     pub fn drift(&mut self, p: &mut Particles, dt: f64) {
         let h = 0.5 * dt;
-        (&mut p.pos, &mut p.vel, &mut p.quat, (&mut p.angvel, &mut p.rot), &self.acc).into_par_iter().for_each(
-            |(x, v, q, (w, rot), a)| {
-                *v += a[0] * h;
-                *x += *v * dt;
-                *w += a[1] * h;
-                *q = (quat_from_rotation_vector(&(*w * dt)) * *q).normalize();
-                *rot = rotation_matrix(q);
-            },
-        );
+        let n = p.len();
+        (
+            p.pos[..n].par_chunks_mut(CHUNK),
+            p.vel[..n].par_chunks_mut(CHUNK),
+            p.quat[..n].par_chunks_mut(CHUNK),
+            p.angvel[..n].par_chunks_mut(CHUNK),
+            p.rot[..n].par_chunks_mut(CHUNK),
+            self.acc[..n].par_chunks(CHUNK),
+        )
+            .into_par_iter()
+            .for_each(|(x, v, q, w, rot, a)| {
+                let m = x.len();
+                let (v, q, w, rot, a) = (&mut v[..m], &mut q[..m], &mut w[..m], &mut rot[..m], &a[..m]);
+                for i in 0..m {
+                    v[i] += a[i][0] * h;
+                    x[i] += v[i] * dt;
+                    w[i] += a[i][1] * h;
+                    q[i] = (quat_from_rotation_vector(&(w[i] * dt)) * q[i]).normalize();
+                    rot[i] = rotation_matrix(&q[i]);
+                }
+            });
     }
 
     /// Half kick with the new forces.
     pub fn kick(&mut self, p: &mut Particles, dt: f64) {
         let h = 0.5 * dt;
-        (&mut p.vel, &mut p.angvel, &mut self.acc, (&p.force, &p.torque, &p.mass, &p.inertia))
+        let n = p.len();
+        (
+            (
+                p.vel[..n].par_chunks_mut(CHUNK),
+                p.angvel[..n].par_chunks_mut(CHUNK),
+                self.acc[..n].par_chunks_mut(CHUNK),
+            ),
+            (
+                p.force[..n].par_chunks(CHUNK),
+                p.torque[..n].par_chunks(CHUNK),
+                p.mass[..n].par_chunks(CHUNK),
+                p.inertia[..n].par_chunks(CHUNK),
+            ),
+        )
             .into_par_iter()
-            .for_each(|(v, w, a, (f, t, m, inertia))| {
-                *a = [f / *m, t / *inertia];
-                *v += a[0] * h;
-                *w += a[1] * h;
+            .for_each(|((v, w, a), (f, t, mass, inertia))| {
+                let m = v.len();
+                let (w, a, f, t, mass, inertia) =
+                    (&mut w[..m], &mut a[..m], &f[..m], &t[..m], &mass[..m], &inertia[..m]);
+                for i in 0..m {
+                    a[i] = [f[i] / mass[i], t[i] / inertia[i]];
+                    v[i] += a[i][0] * h;
+                    w[i] += a[i][1] * h;
+                }
             });
     }
 }
