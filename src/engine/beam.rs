@@ -162,21 +162,49 @@ struct ExactAngle<L: Lane> {
 }
 
 impl<L: Lane> ExactAngle<L> {
-    /// Replaces the series result of every lane outside the series' range.
+    /// Replaces the series result of every lane outside the series' range. The test is one
+    /// vector comparison; the rare lanes it finds are redone out of line (`exact_rotation`), so
+    /// that the kernel's hot loop stays small (docs/performance.md, session 8).
     #[inline(always)]
     fn fix(&self, phi: &mut V3<L>, theta2: &mut L) {
+        let outside = outside_series(self.c, self.s2);
+        if outside == 0 {
+            return;
+        }
         for l in 0..L::WIDTH {
-            let (c, s2) = (self.c.get(l), self.s2.get(l));
-            if !(c > 0.0 && s2 <= SERIES_MAX_TAN2 * c * c) {
-                let s = s2.sqrt();
-                let theta = s.atan2(c);
-                // θ/|d × e| → 1/(d·e) as the angle → 0; below 1e-8 relative the series error is < 1e-16.
-                let scale = if s > 1e-8 * c.abs() { theta / s } else { 1.0 / c };
-                phi.set_lane(l, self.s_vec.lane(l) * scale);
-                theta2.set(l, theta * theta);
+            if (outside >> l) & 1 == 1 {
+                let (p, t2) = exact_rotation(self.s_vec.lane(l), self.s2.get(l), self.c.get(l));
+                phi.set_lane(l, p);
+                theta2.set(l, t2);
             }
         }
     }
+}
+
+/// The lanes for which the series is not used: bit `l` set where !(c > 0 and t²·c² ≤
+/// [`SERIES_MAX_TAN2`]·c²), NaN included, with t²·c² = `s2` (the scalar test, lane by lane).
+#[inline(always)]
+fn outside_series<L: Lane>(c: L, s2: L) -> u32 {
+    let inside = c.gt_mask(L::splat(0.0)) & s2.le_mask(L::splat(SERIES_MAX_TAN2) * c * c);
+    !inside & L::ALL
+}
+
+/// φ and θ² of one lane by `atan2`, for an angle outside the series' range.
+#[cold]
+#[inline(never)]
+fn exact_rotation(s_vec: Vec3, s2: f64, c: f64) -> (Vec3, f64) {
+    let s = s2.sqrt();
+    let theta = s.atan2(c);
+    // θ/|d × e| → 1/(d·e) as the angle → 0; below 1e-8 relative the series error is < 1e-16.
+    let scale = if s > 1e-8 * c.abs() { theta / s } else { 1.0 / c };
+    (s_vec * scale, theta * theta)
+}
+
+/// The twist of one lane by `atan2`, outside the series' range.
+#[cold]
+#[inline(never)]
+fn exact_twist(y: f64, x: f64) -> f64 {
+    y.atan2(x)
 }
 
 /// The deformation of beams side by side, one per lane of `L` (the lanes of [`BeamDeformation`]).
@@ -256,10 +284,12 @@ pub fn deformation_lanes<L: Lane>(
     // The branches last, so that everything above is one stretch of vector code.
     exact_i.fix(&mut phi_i, &mut theta2_i);
     exact_j.fix(&mut phi_j, &mut theta2_j);
-    for l in 0..L::WIDTH {
-        let (x, y) = (x.get(l), y.get(l));
-        if !(x > 0.0 && y * y <= SERIES_MAX_TAN2 * x * x) {
-            twist.set(l, y.atan2(x));
+    let outside = outside_series(x, y * y);
+    if outside != 0 {
+        for l in 0..L::WIDTH {
+            if (outside >> l) & 1 == 1 {
+                twist.set(l, exact_twist(y.get(l), x.get(l)));
+            }
         }
     }
     BeamDeformationLanes {
@@ -389,6 +419,12 @@ impl<L: Lane> FailureTermsLanes<L> {
     #[inline(always)]
     pub fn lane(&self, l: usize) -> FailureTerms {
         FailureTerms { strain_term: self.strain_term.get(l), bending_term: self.bending_term.get(l) }
+    }
+
+    /// Bit `l` set where lane `l` fails, as [`FailureTerms::fails`]: one vector comparison.
+    #[inline(always)]
+    pub fn fails_mask(&self) -> u32 {
+        (self.strain_term + self.bending_term).ge_mask(L::splat(1.0))
     }
 }
 

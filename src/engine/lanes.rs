@@ -25,6 +25,15 @@ pub trait Lane:
     fn sqrt(self) -> Self;
     /// The larger of the two, lane by lane (`f64::max` for numbers that are not NaN).
     fn max(self, o: Self) -> Self;
+    /// Bit `l` set where lane `l` of `self` is greater than that of `o` (clear where either is
+    /// NaN), as the scalar `>`.
+    fn gt_mask(self, o: Self) -> u32;
+    /// Bit `l` set where lane `l` of `self` is at most that of `o` (clear where either is NaN).
+    fn le_mask(self, o: Self) -> u32;
+    /// Bit `l` set where lane `l` of `self` is at least that of `o` (clear where either is NaN).
+    fn ge_mask(self, o: Self) -> u32;
+    /// Every lane's bit.
+    const ALL: u32 = (1 << Self::WIDTH) - 1;
 }
 
 impl Lane for f64 {
@@ -52,6 +61,18 @@ impl Lane for f64 {
     #[inline(always)]
     fn max(self, o: Self) -> Self {
         f64::max(self, o)
+    }
+    #[inline(always)]
+    fn gt_mask(self, o: Self) -> u32 {
+        (self > o) as u32
+    }
+    #[inline(always)]
+    fn le_mask(self, o: Self) -> u32 {
+        (self <= o) as u32
+    }
+    #[inline(always)]
+    fn ge_mask(self, o: Self) -> u32 {
+        (self >= o) as u32
     }
 }
 
@@ -143,6 +164,22 @@ mod avx {
             // and of ε against 0, never NaN in an intact beam (a NaN state stops the run).
             // SAFETY: AVX is present (type invariant).
             Self(unsafe { _mm256_max_pd(self.0, o.0) })
+        }
+        // Ordered, quiet comparisons: false where either lane is NaN, as the scalar operators.
+        #[inline(always)]
+        fn gt_mask(self, o: Self) -> u32 {
+            // SAFETY: AVX is present (type invariant).
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GT_OQ>(self.0, o.0)) as u32 }
+        }
+        #[inline(always)]
+        fn le_mask(self, o: Self) -> u32 {
+            // SAFETY: AVX is present (type invariant).
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_LE_OQ>(self.0, o.0)) as u32 }
+        }
+        #[inline(always)]
+        fn ge_mask(self, o: Self) -> u32 {
+            // SAFETY: AVX is present (type invariant).
+            unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(self.0, o.0)) as u32 }
         }
     }
 }
@@ -274,6 +311,13 @@ mod tests {
             assert_eq!(bits(mm.mul_vec(&va).lane(l)), bits(m[l] * a[l]));
             assert_eq!(bits((va - vb).scale(va.dot(&vb)).lane(l)), bits((a[l] - b[l]) * a[l].dot(&b[l])));
             assert_eq!(va.x.sqrt().get(l).to_bits(), a[l].x.sqrt().to_bits());
+            let bit = |m: u32| (m >> l) & 1 == 1;
+            assert_eq!(bit(va.x.gt_mask(vb.y)), a[l].x > b[l].y);
+            assert_eq!(bit(va.x.le_mask(vb.y)), a[l].x <= b[l].y);
+            assert!(bit(va.x.ge_mask(va.x)));
+            // NaN compares false both ways, as the scalar operators do.
+            let nan = L::splat(f64::NAN);
+            assert!(!bit(nan.gt_mask(va.x)) && !bit(va.x.le_mask(nan)) && !bit(nan.ge_mask(nan)));
         }
     }
 

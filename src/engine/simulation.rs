@@ -865,9 +865,10 @@ fn beam_group<L: Lane>(
         )
     });
     let load = beam::load_lanes(&bp.section, &def);
+    let failing = terms.map_or(0, |t| t.fails_mask());
     let mut breaking = 0;
     for (l, &o) in group.iter().enumerate().take(live) {
-        if terms.is_some_and(|t| t.lane(l).fails()) {
+        if (failing >> l) & 1 == 1 {
             status[o] = BEAM_BREAKING;
             loads[o] = BeamLoad::default();
             breaking += 1;
