@@ -386,6 +386,7 @@ impl Simulation {
                 energy_j: energy,
             });
             self.ledger.breakage_j += energy;
+            self.beam_adjacency.mark_broken(b, [i, j]);
             self.beams.intact[b] = false;
             self.beams.failure_time[b] = self.time_s;
             self.beam_status[b] = BEAM_BROKEN;
@@ -480,7 +481,7 @@ impl Simulation {
                     let mut force = Vec3::zeros();
                     let mut torque = Vec3::zeros();
                     if has_beams {
-                        for &e in beam_adj.of(k) {
+                        for &e in beam_adj.live_of(k) {
                             let load = &beam_load[(e / 2) as usize];
                             let side = (e % 2) as usize;
                             // End i gets −F_j: a product by ∓1 instead of a branch, which the
@@ -753,6 +754,7 @@ impl Simulation {
     /// or overwritten by the step before it is read (intact beams' loads, pair loads where a pair
     /// touches, block sums, scratch).
     pub(crate) fn finish_restore(&mut self) {
+        self.beam_adjacency = BeamAdjacency::build(self.particles.len(), &self.beams);
         self.refresh_pair_arrays();
         for (load, &status) in self.beam_load.iter_mut().zip(&self.beam_status) {
             if status != BEAM_OK {

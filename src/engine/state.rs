@@ -138,11 +138,16 @@ impl Beams {
 
 /// Compressed adjacency from particles to the beam ends they carry, in a fixed order (beam index
 /// ascending), so that the per-particle gather of beam forces is deterministic for any thread
-/// count. Entry `2·b + e` means end `e` (0 = i, 1 = j) of beam `b`.
+/// count. Entry `2·b + e` means end `e` (0 = i, 1 = j) of beam `b`. Each particle's entries hold
+/// its intact beams first (`live`, still in ascending order), then its broken ones: the gather
+/// sums only the intact ones, since a broken beam's load is zero (late in an impact about half the
+/// beams are broken).
 #[derive(Clone, Debug, Default)]
 pub struct BeamAdjacency {
     pub start: Vec<u32>,
     pub entries: Vec<u32>,
+    /// How many of each particle's entries are intact beams.
+    pub live: Vec<u32>,
 }
 
 impl BeamAdjacency {
@@ -158,20 +163,46 @@ impl BeamAdjacency {
         let start = count.clone();
         let mut fill = count;
         let mut entries = vec![0u32; 2 * beams.len()];
-        for (b, e) in beams.ends.iter().enumerate() {
-            for (side, &end) in e.iter().enumerate() {
-                let p = end as usize;
-                entries[fill[p] as usize] = (2 * b + side) as u32;
-                fill[p] += 1;
+        let mut live = vec![0u32; n_particles];
+        // Intact beams first, then broken ones, each in ascending beam order.
+        for intact in [true, false] {
+            for (b, e) in beams.ends.iter().enumerate().filter(|&(b, _)| beams.intact[b] == intact) {
+                for (side, &end) in e.iter().enumerate() {
+                    let p = end as usize;
+                    entries[fill[p] as usize] = (2 * b + side) as u32;
+                    fill[p] += 1;
+                    live[p] += intact as u32;
+                }
             }
         }
-        Self { start, entries }
+        Self { start, entries, live }
     }
 
-    /// The beam-end entries of particle `p`.
+    /// The beam-end entries of particle `p`, intact beams first.
     #[inline]
     pub fn of(&self, p: usize) -> &[u32] {
         &self.entries[self.start[p] as usize..self.start[p + 1] as usize]
+    }
+
+    /// The entries of particle `p`'s intact beams, in ascending beam order.
+    #[inline]
+    pub fn live_of(&self, p: usize) -> &[u32] {
+        let s = self.start[p] as usize;
+        &self.entries[s..s + self.live[p] as usize]
+    }
+
+    /// Moves beam `b`, just broken, from the intact entries of both its ends to their broken ones;
+    /// the intact entries keep their order.
+    pub fn mark_broken(&mut self, b: usize, ends: [u32; 2]) {
+        for (side, &p) in ends.iter().enumerate() {
+            let p = p as usize;
+            let s = self.start[p] as usize;
+            let live = &mut self.entries[s..s + self.live[p] as usize];
+            let entry = (2 * b + side) as u32;
+            let at = live.iter().position(|&e| e == entry).expect("a beam breaks once, while intact");
+            live[at..].rotate_left(1);
+            self.live[p] -= 1;
+        }
     }
 
     /// The beam joining `p` and `q`, if any.
@@ -180,5 +211,45 @@ impl BeamAdjacency {
             let [a, c] = beams.ends[b];
             (a as usize == q) || (c as usize == q)
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Breaking beams one by one keeps every particle's intact entries in ascending beam order,
+    /// exactly those a fresh build from the intact flags gives, while `of` keeps every entry.
+    #[test]
+    fn broken_beams_leave_the_live_entries_in_order() {
+        let mut particles = Particles::default();
+        for k in 0..6 {
+            particles.push(
+                1e-3,
+                1000.0,
+                Vec3::new(k as f64 * 1.5e-3, (k % 2) as f64 * 1e-3, 0.0),
+                Vec3::zeros(),
+                Vec3::zeros(),
+            );
+        }
+        let mut beams = Beams::default();
+        for (i, j) in [(0, 1), (0, 2), (1, 2), (1, 3), (2, 3), (2, 4), (3, 4), (3, 5), (4, 5), (0, 5)] {
+            beams.push_unstressed(&particles, i, j, 0.01, 0.05);
+        }
+        let mut adj = BeamAdjacency::build(particles.len(), &beams);
+        for b in [4, 0, 7, 2] {
+            adj.mark_broken(b, beams.ends[b]);
+            beams.intact[b] = false;
+            let fresh = BeamAdjacency::build(particles.len(), &beams);
+            for p in 0..particles.len() {
+                assert_eq!(adj.live_of(p), fresh.live_of(p), "particle {p} after breaking beam {b}");
+                assert!(adj.live_of(p).windows(2).all(|w| w[0] < w[1]));
+                let mut all = adj.of(p).to_vec();
+                all.sort_unstable();
+                let mut expected = fresh.of(p).to_vec();
+                expected.sort_unstable();
+                assert_eq!(all, expected, "particle {p} lost an entry");
+            }
+        }
     }
 }
