@@ -95,15 +95,7 @@ fn bench() {
         println!("  time per particle-step   {:8.1} ns", median * 1e6 / n as f64);
         println!("  time per beam-update     {:8.1} ns", median * 1e6 / nb as f64);
         println!("  split (ms per step, all windows):");
-        for (name, d) in [
-            ("predictor", t.predictor),
-            ("neighbour search", t.neighbour_search),
-            ("contacts", t.contacts),
-            ("plate + gather + powers", t.gather),
-            ("beams", t.beams),
-            ("failure commit", t.failure),
-            ("corrector", t.corrector),
-        ] {
+        for (name, d) in t.named() {
             println!(
                 "    {name:<26} {:8.3}  ({:4.1} %)",
                 ms(d, all_steps),

@@ -15,7 +15,7 @@
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use crate::analysis::fragments::label_components;
 use crate::analysis::moments::mass_moments;
@@ -559,19 +559,13 @@ pub fn threads_case(scene: &Scene, thread_counts: &[usize], steps: u64, out: &Pa
 
 /// The phases of the step, as ms per step and shares of the loop.
 pub fn split_rows(m: &Measured) -> Vec<(&'static str, f64, f64)> {
-    let t = m.phases;
     let total = m.wall_s;
-    let phases: [(&str, Duration); 7] = [
-        ("predictor", t.predictor),
-        ("neighbour search", t.neighbour_search),
-        ("contacts", t.contacts),
-        ("plate + gather + powers", t.gather),
-        ("beams", t.beams),
-        ("failure commit", t.failure),
-        ("corrector", t.corrector),
-    ];
-    let mut rows: Vec<_> =
-        phases.iter().map(|&(k, d)| (k, d.as_secs_f64() * 1e3 / m.steps as f64, d.as_secs_f64() / total)).collect();
+    let mut rows: Vec<_> = m
+        .phases
+        .named()
+        .iter()
+        .map(|&(k, d)| (k, d.as_secs_f64() * 1e3 / m.steps as f64, d.as_secs_f64() / total))
+        .collect();
     let known: f64 = rows.iter().map(|r| r.2).sum();
     rows.push(("other (checks, ledger)", (1.0 - known) * total * 1e3 / m.steps as f64, 1.0 - known));
     rows

@@ -25,8 +25,8 @@
 use std::time::Instant;
 
 use crate::engine::beam;
-use crate::engine::math::{Vec3, rotation_matrix};
-use crate::engine::simulation::Simulation;
+use crate::engine::math::Vec3;
+use crate::engine::simulation::{Simulation, beam_deformation_now};
 use crate::engine::state::FailureMode;
 use crate::scene::BuiltScene;
 use crate::specimen::quality::sphere_ball_overlap_m3;
@@ -192,19 +192,9 @@ impl Gauge {
             if !b.intact[k] {
                 continue;
             }
-            let [i, j] = b.ends[k].map(|e| e as usize);
-            let l0 = b.rest_length[k];
-            let def = beam::deformation(
-                &p.pos[i],
-                &p.pos[j],
-                &rotation_matrix(&p.quat[i]),
-                &rotation_matrix(&p.quat[j]),
-                &b.axis_body[k],
-                &b.ref_body[k],
-                l0,
-            );
+            let def = beam_deformation_now(p, b, k, b.ends[k].map(|e| e as usize));
             // Force on the far part from the near part: pulled back (negative) in tension.
-            force += side * beam::load(&bp.section, &def, l0).force_j[self.axis];
+            force += side * beam::load(&bp.section, &def, b.rest_length[k]).force_j[self.axis];
         }
         -force / self.area_m2
     }

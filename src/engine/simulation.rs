@@ -110,6 +110,21 @@ pub struct PhaseTimes {
     pub corrector: Duration,
 }
 
+impl PhaseTimes {
+    /// Each phase with the name the benches print, in the order of the step.
+    pub fn named(&self) -> [(&'static str, Duration); 7] {
+        [
+            ("predictor", self.predictor),
+            ("neighbour search", self.neighbour_search),
+            ("contacts", self.contacts),
+            ("plate + gather + powers", self.gather),
+            ("beams", self.beams),
+            ("failure commit", self.failure),
+            ("corrector", self.corrector),
+        ]
+    }
+}
+
 /// A non-finite value in the state, found at the end of a step.
 #[derive(Clone, Debug)]
 pub struct NonFinite {
@@ -638,16 +653,7 @@ impl Simulation {
                 if !b.intact[k] {
                     return [0.0; 4];
                 }
-                let (i, j) = (i as usize, j as usize);
-                let def = beam::deformation(
-                    &p.pos[i],
-                    &p.pos[j],
-                    &rotation_matrix(&p.quat[i]),
-                    &rotation_matrix(&p.quat[j]),
-                    &b.axis_body[k],
-                    &b.ref_body[k],
-                    b.rest_length[k],
-                );
+                let def = beam_deformation_now(p, b, k, [i as usize, j as usize]);
                 [beam::strain_energy(&bp.section, &def, b.rest_length[k]), 0.0, 0.0, 0.0]
             });
             e.beam_elastic_j = u;
@@ -774,6 +780,21 @@ impl Simulation {
     pub fn neighbor_builds(&self) -> u64 {
         self.neighbors.as_ref().map_or(0, |nl| nl.builds)
     }
+}
+
+/// The deformation of beam `k` (ends `[i, j]`) at the particles' current positions and
+/// quaternions. The frames come from the quaternions, not from `Particles::rot`, which holds the
+/// frames of the last force evaluation (the Gear predicted state) until the next predictor.
+pub fn beam_deformation_now(p: &Particles, b: &Beams, k: usize, [i, j]: [usize; 2]) -> beam::BeamDeformation {
+    beam::deformation(
+        &p.pos[i],
+        &p.pos[j],
+        &rotation_matrix(&p.quat[i]),
+        &rotation_matrix(&p.quat[j]),
+        &b.axis_body[k],
+        &b.ref_body[k],
+        b.rest_length[k],
+    )
 }
 
 /// What every block of the beam pass reads.
