@@ -192,7 +192,7 @@ impl Gauge {
             if !b.intact[k] {
                 continue;
             }
-            let def = beam_deformation_now(p, b, k, b.ends[k].map(|e| e as usize));
+            let def = beam_deformation_now(p, b, k);
             // Force on the far part from the near part: pulled back (negative) in tension.
             force += side * beam::load(&bp.section, &def, b.rest_length[k]).force_j[self.axis];
         }

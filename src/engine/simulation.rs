@@ -649,11 +649,11 @@ impl Simulation {
         };
         if let Some(bp) = self.physics.beams {
             let b = &self.beams;
-            let [u, ..] = block_sum(&b.ends, &mut self.scratch, |k, &[i, j]| {
+            let [u, ..] = block_sum(&b.ends, &mut self.scratch, |k, _| {
                 if !b.intact[k] {
                     return [0.0; 4];
                 }
-                let def = beam_deformation_now(p, b, k, [i as usize, j as usize]);
+                let def = beam_deformation_now(p, b, k);
                 [beam::strain_energy(&bp.section, &def, b.rest_length[k]), 0.0, 0.0, 0.0]
             });
             e.beam_elastic_j = u;
@@ -782,10 +782,11 @@ impl Simulation {
     }
 }
 
-/// The deformation of beam `k` (ends `[i, j]`) at the particles' current positions and
-/// quaternions. The frames come from the quaternions, not from `Particles::rot`, which holds the
-/// frames of the last force evaluation (the Gear predicted state) until the next predictor.
-pub fn beam_deformation_now(p: &Particles, b: &Beams, k: usize, [i, j]: [usize; 2]) -> beam::BeamDeformation {
+/// The deformation of beam `k` at the particles' current positions and quaternions. The frames
+/// come from the quaternions, not from `Particles::rot`, which holds the frames of the last force
+/// evaluation (the Gear predicted state) until the next predictor.
+pub fn beam_deformation_now(p: &Particles, b: &Beams, k: usize) -> beam::BeamDeformation {
+    let [i, j] = b.ends[k].map(|e| e as usize);
     beam::deformation(
         &p.pos[i],
         &p.pos[j],
