@@ -14,12 +14,12 @@ use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-use super::{AnalysisOptions, FragmentEnd, Pen, close, need_topology, or_nan, to_vectors};
+use super::{AnalysisOptions, FragmentEnd, Pen, TrackedFragments, close, or_nan, to_vectors};
 use crate::analysis::error::{Result, bail};
 use crate::analysis::fragments::{FragmentStats, FragmentTracker, group_with_contacts};
 use crate::analysis::moments::mass_moments;
 use crate::analysis::tables::{self, meta};
-use crate::bus::{Frame, Message, Topology};
+use crate::bus::{Frame, Message};
 use crate::engine::neighbors::NeighborList;
 use crate::record::parquet::{Cell, Table, TableSpec};
 
@@ -27,8 +27,7 @@ pub struct FragmentStage {
     dir: PathBuf,
     options: AnalysisOptions,
     history: Table,
-    topology: Option<Arc<Topology>>,
-    tracker: Option<FragmentTracker>,
+    fragments: TrackedFragments,
     last_frame: Option<Arc<Frame>>,
     broken: u64,
     pen: Option<Pen>,
@@ -42,8 +41,7 @@ impl FragmentStage {
             dir: dir.to_path_buf(),
             options: options.clone(),
             history: Table::create(dir, &tables::FRAGMENT_HISTORY)?,
-            topology: None,
-            tracker: None,
+            fragments: TrackedFragments::default(),
             last_frame: None,
             broken: 0,
             pen,
@@ -52,23 +50,16 @@ impl FragmentStage {
 
     /// The tracker, current up to the last message handled.
     pub fn tracker(&self) -> Option<&FragmentTracker> {
-        self.tracker.as_ref()
+        self.fragments.tracker()
     }
 
     fn handle(&mut self, msg: &Message) -> Result<()> {
+        const WHO: &str = "fragment stage";
+        self.fragments.handle(msg, WHO)?;
         match msg {
-            Message::Topology(t) => {
-                self.tracker = Some(FragmentTracker::new(t.particle_count(), &t.beam_ends, &t.intact, &t.mass_kg)?);
-                self.topology = Some(t.clone());
-            }
-            Message::BeamFailed(b) => {
-                need_topology(&self.topology, "fragment stage", "BeamFailed")?;
-                let tracker = self.tracker.as_mut().expect("built with the topology");
-                tracker.break_beam(b.beam as usize, b.time_s)?;
-                self.broken += 1;
-            }
+            Message::BeamFailed(_) => self.broken += 1,
             Message::Frame(f) => {
-                let t = need_topology(&self.topology, "fragment stage", "Frame")?;
+                let (t, tracker) = self.fragments.get(WHO, "Frame")?;
                 if f.particle_count() != t.particle_count() {
                     bail!(
                         "fragment stage: frame at step {} has {} particles, topology {}",
@@ -77,7 +68,7 @@ impl FragmentStage {
                         t.particle_count()
                     );
                 }
-                let m = mass_moments(self.tracker.as_ref().expect("built").masses_kg())?;
+                let m = mass_moments(tracker.masses_kg())?;
                 self.history.push(&[
                     Cell::U64(f.step),
                     Cell::F64(f.time_s),
@@ -98,9 +89,7 @@ impl FragmentStage {
 
     fn close(mut self) -> Result<Vec<PathBuf>> {
         let mut files = vec![close(self.history)?];
-        let (Some(topo), Some(tracker)) = (&self.topology, &self.tracker) else {
-            bail!("fragment stage: the run had no Topology message");
-        };
+        let (topo, tracker) = self.fragments.get("fragment stage", "the end of the run")?;
         let Some(frame) = &self.last_frame else {
             bail!(
                 "fragment stage: the run had no Frame message (the fragment table needs the final positions: publish frames, frame interval > 0)"

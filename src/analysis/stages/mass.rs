@@ -8,27 +8,24 @@
 //! [`write_mass_tables`], which the stage itself uses for one run.
 
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use arrow::array::{Array, Float64Array};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 
-use super::{AnalysisOptions, MassEnd, Pen, close, need_topology};
+use super::{AnalysisOptions, MassEnd, Pen, TrackedFragments, close};
 use crate::analysis::error::{AnalysisError, Result, bail};
-use crate::analysis::fragments::FragmentTracker;
 use crate::analysis::mass_distribution::{
     AstromFit, AstromFitOptions, AstromParams, LogBins, MassDensity, MassHistogram, fit_astrom_fixed_and_free,
     fit_weibull_q3, q3_distribution,
 };
 use crate::analysis::tables::{self, meta};
-use crate::bus::{Message, Topology};
+use crate::bus::Message;
 use crate::record::parquet::{Cell, Table};
 
 pub struct MassStage {
     dir: PathBuf,
     options: AnalysisOptions,
-    topology: Option<Arc<Topology>>,
-    tracker: Option<FragmentTracker>,
+    fragments: TrackedFragments,
     pen: Option<Pen>,
 }
 
@@ -36,28 +33,15 @@ impl MassStage {
     pub fn new(dir: &Path, options: &AnalysisOptions, pen: Option<Pen>) -> Result<Self> {
         options.validate()?;
         std::fs::create_dir_all(dir).map_err(|e| AnalysisError(format!("{}: {e}", dir.display())))?;
-        Ok(Self { dir: dir.to_path_buf(), options: options.clone(), topology: None, tracker: None, pen })
+        Ok(Self { dir: dir.to_path_buf(), options: options.clone(), fragments: TrackedFragments::default(), pen })
     }
 
     fn handle(&mut self, msg: &Message) -> Result<()> {
-        match msg {
-            Message::Topology(t) => {
-                self.tracker = Some(FragmentTracker::new(t.particle_count(), &t.beam_ends, &t.intact, &t.mass_kg)?);
-                self.topology = Some(t.clone());
-            }
-            Message::BeamFailed(b) => {
-                need_topology(&self.topology, "mass stage", "BeamFailed")?;
-                self.tracker.as_mut().expect("built with the topology").break_beam(b.beam as usize, b.time_s)?;
-            }
-            _ => {}
-        }
-        Ok(())
+        self.fragments.handle(msg, "mass stage")
     }
 
     fn close(mut self) -> Result<Vec<PathBuf>> {
-        let (Some(topo), Some(tracker)) = (&self.topology, &self.tracker) else {
-            bail!("mass stage: the run had no Topology message");
-        };
+        let (topo, tracker) = self.fragments.get("mass stage", "the end of the run")?;
         let run = RunFragments {
             masses_kg: tracker.masses_kg().to_vec(),
             particle_mass_min_kg: topo.mass_kg.iter().copied().fold(f64::INFINITY, f64::min),

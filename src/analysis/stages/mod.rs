@@ -49,8 +49,9 @@ use std::sync::{Arc, Condvar, Mutex};
 use serde::{Deserialize, Serialize};
 
 use super::error::{AnalysisError, Result, bail};
+use super::fragments::FragmentTracker;
 use super::mass_distribution::{AstromParams, Normalisation};
-use crate::bus::{Stage, Topology};
+use crate::bus::{Message, Stage, Topology};
 
 /// How F(m) is normalised (see `mass_distribution`): the paper's practical form per realization
 /// by default.
@@ -420,6 +421,44 @@ pub(crate) fn need_topology<'a>(t: &'a Option<Arc<Topology>>, who: &str, what: &
     }
 }
 
+/// The fragments of a run as its messages arrive: the topology and the partition of its
+/// intact-beam graph ([`FragmentTracker`]), which the fragment and mass stages both keep.
+#[derive(Default)]
+pub(crate) struct TrackedFragments {
+    topology: Option<Arc<Topology>>,
+    tracker: Option<FragmentTracker>,
+}
+
+impl TrackedFragments {
+    /// Starts the partition on `Topology` and breaks a beam on `BeamFailed` (an error, naming
+    /// `who`, if that comes first); every other message leaves it alone.
+    pub(crate) fn handle(&mut self, msg: &Message, who: &str) -> Result<()> {
+        match msg {
+            Message::Topology(t) => {
+                self.tracker = Some(FragmentTracker::new(t.particle_count(), &t.beam_ends, &t.intact, &t.mass_kg)?);
+                self.topology = Some(t.clone());
+            }
+            Message::BeamFailed(b) => {
+                need_topology(&self.topology, who, "BeamFailed")?;
+                self.tracker.as_mut().expect("built with the topology").break_beam(b.beam as usize, b.time_s)?;
+            }
+            _ => {}
+        }
+        Ok(())
+    }
+
+    /// The topology and the partition, or an error naming `who` and the message `what` that
+    /// needed them before the topology came.
+    pub(crate) fn get(&self, who: &str, what: &str) -> Result<(&Arc<Topology>, &FragmentTracker)> {
+        let topology = need_topology(&self.topology, who, what)?;
+        Ok((topology, self.tracker.as_ref().expect("built with the topology")))
+    }
+
+    pub(crate) fn tracker(&self) -> Option<&FragmentTracker> {
+        self.tracker.as_ref()
+    }
+}
+
 /// Positions of a frame as nalgebra vectors, into a reused buffer.
 pub(crate) fn to_vectors(v: &[[f64; 3]], out: &mut Vec<nalgebra::Vector3<f64>>) {
     out.clear();
@@ -434,4 +473,54 @@ pub(crate) fn or_nan(v: Option<f64>) -> f64 {
 /// Closes a table, mapping the recorder's error.
 pub(crate) fn close(t: crate::record::parquet::Table) -> Result<PathBuf> {
     Ok(t.close()?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::BeamFailed;
+    use crate::engine::state::FailureMode;
+
+    fn failed(beam: u32) -> Message {
+        Message::BeamFailed(BeamFailed {
+            step: 1,
+            time_s: 3e-9,
+            beam,
+            ends: [beam, beam + 1],
+            midpoint_m: [0.0; 3],
+            strain: 0.02,
+            theta_i_rad: 0.0,
+            theta_j_rad: 0.0,
+            strain_term: 1.0,
+            bending_term: 0.0,
+            mode: FailureMode::Strain,
+            energy_j: 0.0,
+        })
+    }
+
+    /// A chain of three particles (beams 0–1 and 1–2): breaking beam 1 leaves fragments of
+    /// masses m0 + m1 and m2; a break before the topology is an error naming the stage.
+    #[test]
+    fn tracked_fragments_follow_breaks_and_need_the_topology_first() {
+        let mut f = TrackedFragments::default();
+        let err = f.handle(&failed(0), "mass stage").unwrap_err().to_string();
+        assert!(err.contains("mass stage: BeamFailed before the Topology message"), "{err}");
+        assert!(f.get("mass stage", "the end of the run").is_err());
+        let topology = Topology {
+            radius_m: vec![2.5e-4; 3],
+            mass_kg: vec![1.0, 2.0, 4.0],
+            beam_ends: vec![[0, 1], [1, 2]],
+            rest_length_m: vec![5e-4; 2],
+            strain_threshold: vec![0.02; 2],
+            bending_threshold_rad: vec![0.05; 2],
+            intact: vec![true; 2],
+        };
+        f.handle(&Message::Topology(Arc::new(topology)), "mass stage").unwrap();
+        assert_eq!(f.get("mass stage", "Frame").unwrap().1.masses_kg(), &[7.0]);
+        f.handle(&failed(1), "mass stage").unwrap();
+        let mut masses = f.tracker().unwrap().masses_kg().to_vec();
+        masses.sort_by(f64::total_cmp);
+        // Masses are small integers, exact in f64 through the tracker's subtraction.
+        assert_eq!(masses, [3.0, 4.0]);
+    }
 }
