@@ -31,27 +31,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 /// first half of the contact (contact time ≈ 31 µs × 3/16 ≈ 6 µs by the D-scaling of model.md §9),
 /// which is when the bulk of the beams break.
 fn scene(v: f64) -> String {
-    format!(
-        r#"
-name = "analysis-small-ball"
-seed = 11
-
-[particles]
-impact_velocity_m_per_s = {v:?}
-gap_m = 1e-6
-
-[particles.lattice_ball]
-diameter_m = 3e-3
-spacing_m = 0.5e-3
-
-[target]
-kind = "static"
-
-[integrator]
-scheme = "gear6"
-time_step_s = 3e-9
-"#
-    )
+    common::lattice_ball_scene("analysis-small-ball", 11, 3e-3, v, "")
 }
 
 const STEPS: u64 = 1000;

@@ -13,28 +13,10 @@ use sonofrag::record::mcap::{McapOptions, McapRecorder};
 use sonofrag::record::parquet::{ParquetRecorder, TABLES};
 use sonofrag::record::replay;
 
-const SCENE: &str = r#"
-name = "pipeline-tiny-ball"
-seed = 7
-
-[particles]
-impact_velocity_m_per_s = 145.0
-gap_m = 1e-6
-
-[particles.lattice_ball]
-diameter_m = 2e-3
-spacing_m = 0.5e-3
-
-[target]
-kind = "static"
-
-[integrator]
-scheme = "gear6"
-time_step_s = 3e-9
-
-[end]
-time_s = 1.5e-6
-"#;
+/// A 2 mm lattice ball at 145 m/s for 1.5 µs, with the realization seed `seed` (7 by default).
+fn scene(seed: u64) -> String {
+    common::lattice_ball_scene("pipeline-tiny-ball", seed, 2e-3, 145.0, "\n[end]\ntime_s = 1.5e-6\n")
+}
 
 const STEPS: u64 = 500;
 
@@ -67,7 +49,7 @@ fn run_tiny(stages: Vec<Box<dyn Stage>>) -> (Vec<Message>, sonofrag::bus::Report
     let mut all: Vec<Box<dyn Stage>> = vec![Box::new(Collect(seen.clone()))];
     all.extend(stages);
     let tap = SimulationTap { frame_interval_steps: 50, energy_interval_steps: 10, target_interval_steps: 10 };
-    let (_, _, report) = common::drive(SCENE, all, tap, STEPS);
+    let (_, _, report) = common::drive(&scene(7), all, tap, STEPS);
     let seen = std::mem::take(&mut *seen.lock().unwrap());
     (seen, report)
 }
@@ -357,13 +339,13 @@ fn python_reader() -> String {
 #[test]
 fn output_section_cadences_and_errors() {
     use sonofrag::scene::{Recorder, Scene, validate};
-    let with_output = |output: &str| format!("{SCENE}\n[output]\n{output}\n");
+    let with_output = |output: &str| format!("{}\n[output]\n{output}\n", scene(7));
     // Seconds round to whole steps (dt = 3 ns): 1 µs → 333 steps; defaults: 100, 10, 2 µs.
     let s = Scene::from_toml(&with_output("frame_interval_s = 1e-6\ntarget_interval_steps = 0"), "t").unwrap();
     validate(&s).unwrap();
     let c = s.output.cadence(3e-9);
     assert_eq!((c.frame_interval_steps, c.energy_interval_steps, c.target_interval_steps), (333, 100, 0));
-    let d = Scene::from_toml(SCENE, "t").unwrap();
+    let d = Scene::from_toml(&scene(7), "t").unwrap();
     assert_eq!(d.output.cadence(3e-9).frame_interval_steps, 667);
     assert!(
         d.output.records(Recorder::Mcap) && d.output.records(Recorder::Parquet) && d.output.records(Recorder::Rerun)
@@ -392,7 +374,7 @@ fn realizations_with_a_slow_stage_record_every_message() {
     let dir = std::env::temp_dir().join(format!("sonofrag-slow-sweep-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     for seed in [7, 8, 9] {
-        let text = SCENE.replace("seed = 7", &format!("seed = {seed}"));
+        let text = scene(seed);
         let path = dir.join(format!("r{seed}.mcap"));
         let counter = Arc::new(AtomicU64::new(0));
         let stages: Vec<Box<dyn Stage>> = vec![

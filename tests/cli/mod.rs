@@ -6,6 +6,10 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+#[path = "../common/scene_text.rs"]
+mod scene_text;
+use scene_text::lattice_ball_scene;
+
 /// The built binary.
 pub fn bin() -> &'static str {
     env!("CARGO_BIN_EXE_sonofrag")
@@ -23,26 +27,8 @@ pub fn out_dir(name: &str) -> PathBuf {
 /// start to break within the first µs of contact (347 by 3 µs). `end` is the `[end]` section, `output` extra
 /// `[output]` lines.
 pub fn small_breaking_scene(end: &str, output: &str) -> String {
-    format!(
-        r#"
-name = "small-breaking-ball"
-seed = 3
-
-[particles]
-impact_velocity_m_per_s = 145.0
-gap_m = 1e-6
-
-[particles.lattice_ball]
-diameter_m = 8.4e-3
-spacing_m = 0.5e-3
-
-[target]
-kind = "static"
-
-[integrator]
-scheme = "gear6"
-time_step_s = 3e-9
-
+    let tail = format!(
+        "
 [end]
 {end}
 
@@ -51,8 +37,9 @@ frame_interval_s = 0.5e-6
 energy_interval_steps = 20
 target_interval_steps = 10
 {output}
-"#
-    )
+"
+    );
+    lattice_ball_scene("small-breaking-ball", 3, 8.4e-3, 145.0, &tail)
 }
 
 /// Writes `text` to `dir/scene.toml` and returns the path.

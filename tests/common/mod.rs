@@ -1,6 +1,10 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+mod scene_text;
+#[allow(unused_imports)] // not every test that includes this module runs a lattice ball
+pub use scene_text::lattice_ball_scene;
+
 use sonofrag::engine::simulation::Simulation;
 use sonofrag::scene::{BuiltScene, Scene, build};
 
