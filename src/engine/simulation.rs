@@ -809,25 +809,69 @@ struct BeamPassInput<'a> {
 
 /// One block of the beam pass (`Simulation::beam_pass`), four beams at a time where the CPU has
 /// AVX2: the lanes give the same bits on either path (`engine::lanes`), so the choice is free.
+///
+/// The kernel indexes without bounds checks: they were a tenth of its instructions (12 compare
+/// and branch pairs a beam, counted with callgrind; docs/performance.md, session 11). What makes
+/// that sound is checked here, once a block: the block lies inside every per-beam array, and
+/// every end of its beams inside the particle arrays. (`Simulation`'s state is public, so
+/// nothing checked earlier could be relied on.) The ends are scanned with one branch-free
+/// maximum, which vectorises, over 16 KB that the kernel reads next anyway.
 fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+    let BeamPassInput { pos, rot, beams: b, .. } = input;
+    let hi = lo + status.len();
+    let n_beams = b.ends.len();
+    assert!(
+        loads.len() == status.len()
+            && hi <= n_beams
+            && [
+                b.rest_length.len(),
+                b.axis_body.len(),
+                b.ref_body.len(),
+                b.strain_threshold.len(),
+                b.bending_threshold.len()
+            ]
+            .iter()
+            .all(|&len| len == n_beams),
+        "beam block {lo}..{hi}: the beam arrays disagree in length with {n_beams} beams"
+    );
+    let n_particles = pos.len().min(rot.len());
+    let largest_end = b.ends[lo..hi].iter().fold(0u32, |m, e| m.max(e[0]).max(e[1]));
+    assert!(
+        (largest_end as usize) < n_particles || lo == hi,
+        "beam block {lo}..{hi}: a beam end {largest_end} is not one of the {n_particles} particles"
+    );
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked on the line above.
+        // SAFETY: the CPU has AVX2, checked on the line above; the bounds, above.
         return unsafe { beam_block_avx2(lo, loads, status, input) };
     }
-    beam_block_lanes::<f64>(lo, loads, status, input)
+    // SAFETY: the bounds, checked above.
+    unsafe { beam_block_lanes::<f64>(lo, loads, status, input) }
 }
 
+/// # Safety
+/// The CPU has AVX2, and the bounds hold as for [`beam_block_lanes`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn beam_block_avx2(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
-    beam_block_lanes::<super::lanes::F4>(lo, loads, status, input)
+unsafe fn beam_block_avx2(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+    // SAFETY: passed on from the caller.
+    unsafe { beam_block_lanes::<super::lanes::F4>(lo, loads, status, input) }
 }
 
 /// The intact beams of a block, `L::WIDTH` at a time; a last, partial group repeats its final
 /// beam in the spare lanes and drops their results.
+///
+/// # Safety
+/// `loads` is as long as `status`; beams `lo..lo + status.len()` exist in every per-beam array of
+/// `input.beams`; and both ends of each of them are below `input.pos.len()` and `input.rot.len()`
+/// (what `beam_block` checks).
 #[inline(always)]
-fn beam_block_lanes<L: Lane>(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+unsafe fn beam_block_lanes<L: Lane>(
+    lo: usize,
+    loads: &mut [BeamLoad],
+    status: &mut [u8],
+    input: BeamPassInput,
+) -> usize {
     const { assert!(L::WIDTH <= 4, "a lane group holds at most four beams") };
     let mut group = [0usize; 4];
     let (mut filled, mut breaking) = (0, 0);
@@ -838,22 +882,27 @@ fn beam_block_lanes<L: Lane>(lo: usize, loads: &mut [BeamLoad], status: &mut [u8
         group[filled] = o;
         filled += 1;
         if filled == L::WIDTH {
-            breaking += beam_group::<L>(lo, &group, L::WIDTH, loads, status, input);
+            // SAFETY: every offset in `group` is below `status.len()`; the rest from the caller.
+            breaking += unsafe { beam_group::<L>(lo, &group, L::WIDTH, loads, status, input) };
             filled = 0;
         }
     }
     if filled > 0 {
         let last = group[filled - 1];
         group[filled..].fill(last);
-        breaking += beam_group::<L>(lo, &group, filled, loads, status, input);
+        // SAFETY: as above.
+        breaking += unsafe { beam_group::<L>(lo, &group, filled, loads, status, input) };
     }
     breaking
 }
 
 /// Deformation, failure check and load of one lane group of beams (block offsets `group`, the
 /// first `live` of them real).
+///
+/// # Safety
+/// Every offset in `group` is below `status.len()`, and the bounds of [`beam_block_lanes`] hold.
 #[inline(always)]
-fn beam_group<L: Lane>(
+unsafe fn beam_group<L: Lane>(
     lo: usize,
     group: &[usize; 4],
     live: usize,
@@ -862,15 +911,19 @@ fn beam_group<L: Lane>(
     input: BeamPassInput,
 ) -> usize {
     let BeamPassInput { pos, rot, beams, bp } = input;
+    // SAFETY (every `get_unchecked` below): k[l] = lo + group[l] < lo + status.len(), inside every
+    // per-beam array, and each end of beam k[l] is below pos.len() and rot.len() (the contract).
     // Only the first `L::WIDTH` entries are read; the rest stay 0 (a constant the compiler drops).
     // Written out, not `std::array::from_fn` (only `#[inline]`; see `M3::gather`).
     let index = |l: usize| if l < L::WIDTH { lo + group[l] } else { 0 };
     let k: [usize; 4] = [index(0), index(1), index(2), index(3)];
-    let end_of = |l: usize| if l < L::WIDTH { beams.ends[k[l]].map(|e| e as usize) } else { [0; 2] };
+    let at = |v: &[f64], l: usize| unsafe { *v.get_unchecked(k[l]) };
+    let end_of =
+        |l: usize| if l < L::WIDTH { unsafe { beams.ends.get_unchecked(k[l]) }.map(|e| e as usize) } else { [0; 2] };
     let ends: [[usize; 2]; 4] = [end_of(0), end_of(1), end_of(2), end_of(3)];
-    let end = |side: usize| V3::<L>::gather(|l| pos[ends[l][side]]);
-    let frame = |side: usize| M3::<L>::gather(|l| rot[ends[l][side]]);
-    let body = |v: &[[Vec3; 2]], side: usize| V3::<L>::gather(|l| v[k[l]][side]);
+    let end = |side: usize| V3::<L>::gather(|l| unsafe { *pos.get_unchecked(ends[l][side]) });
+    let frame = |side: usize| M3::<L>::gather(|l| unsafe { *rot.get_unchecked(ends[l][side]) });
+    let body = |v: &[[Vec3; 2]], side: usize| V3::<L>::gather(|l| unsafe { v.get_unchecked(k[l])[side] });
     let def = beam::deformation_lanes(
         &end(0),
         &end(1),
@@ -878,13 +931,13 @@ fn beam_group<L: Lane>(
         &frame(1),
         &[body(&beams.axis_body, 0), body(&beams.axis_body, 1)],
         &[body(&beams.ref_body, 0), body(&beams.ref_body, 1)],
-        L::from_fn(|l| beams.rest_length[k[l]]),
+        L::from_fn(|l| at(&beams.rest_length, l)),
     );
     let terms = bp.failure.map(|rule| {
         beam::failure_terms_lanes(
             &def,
-            L::from_fn(|l| beams.strain_threshold[k[l]]),
-            L::from_fn(|l| beams.bending_threshold[k[l]]),
+            L::from_fn(|l| at(&beams.strain_threshold, l)),
+            L::from_fn(|l| at(&beams.bending_threshold, l)),
             rule,
         )
     });
@@ -892,12 +945,14 @@ fn beam_group<L: Lane>(
     let failing = terms.map_or(0, |t| t.fails_mask());
     let mut breaking = 0;
     for (l, &o) in group.iter().enumerate().take(live) {
+        // SAFETY: o < status.len() == loads.len() (the contract).
+        let (st, ld) = unsafe { (status.get_unchecked_mut(o), loads.get_unchecked_mut(o)) };
         if (failing >> l) & 1 == 1 {
-            status[o] = BEAM_BREAKING;
-            loads[o] = BeamLoad::default();
+            *st = BEAM_BREAKING;
+            *ld = BeamLoad::default();
             breaking += 1;
         } else {
-            loads[o] = load.lane(l);
+            *ld = load.lane(l);
         }
     }
     breaking
@@ -937,6 +992,33 @@ mod tests {
         assert_eq!(sim.check_finite().map_err(|e| e.particle), Err(2100));
         sim.particles.vel[2099].x = f64::NEG_INFINITY;
         assert_eq!(sim.check_finite().map_err(|e| e.particle), Err(2099));
+    }
+
+    /// The beam pass reads without bounds checks only after checking, per block, what makes that
+    /// sound: a beam end that is no particle (possible, since the state is public) stops it with
+    /// a message naming the end, instead of reading out of bounds.
+    #[test]
+    #[should_panic(expected = "a beam end 7 is not one of the 2 particles")]
+    fn beam_pass_refuses_an_end_outside_the_particles() {
+        let mut particles = Particles::default();
+        for i in 0..2 {
+            particles.push(2.5e-4, 3000.0, Vec3::new(i as f64 * 5e-4, 0.0, 0.0), Vec3::zeros(), Vec3::zeros());
+        }
+        let mut beams = Beams::default();
+        beams.push_unstressed(&particles, 0, 1, 0.02, 0.05);
+        let bp = BeamPhysics { section: BeamSection::circular(5e-4, 6e9, 6e9, 6.0), failure: None };
+        let physics = Physics {
+            time_step_s: 1e-9,
+            scheme: Scheme::Verlet,
+            gear_c0: GearC0::ThreeSixteenths,
+            beams: Some(bp),
+            pair_contact: None,
+            plate: None,
+            background_damping_per_s: None,
+        };
+        let mut sim = Simulation::new(physics, particles, beams, Loads::default());
+        sim.beams.ends[0] = [0, 7];
+        sim.beam_pass(&bp);
     }
 
     /// The vector beam pass gives, beam by beam, the bits of the scalar `beam::deformation`,
