@@ -965,6 +965,19 @@ mod tests {
     use super::*;
     use crate::engine::math::quat_from_rotation_vector;
 
+    /// Verlet at Δt = 1 ns with only the given beam physics: the engine tests' plainest scene.
+    fn verlet_physics(beams: Option<BeamPhysics>) -> Physics {
+        Physics {
+            time_step_s: 1e-9,
+            scheme: Scheme::Verlet,
+            gear_c0: GearC0::ThreeSixteenths,
+            beams,
+            pair_contact: None,
+            plate: None,
+            background_damping_per_s: None,
+        }
+    }
+
     /// The finiteness check names the first particle with a non-finite position, velocity or
     /// angular velocity, in whichever block it lies, and lets huge finite values pass.
     #[test]
@@ -973,15 +986,7 @@ mod tests {
         for i in 0..5000 {
             particles.push(2.5e-4, 3000.0, Vec3::new(i as f64 * 1e-3, 0.0, 0.0), Vec3::zeros(), Vec3::zeros());
         }
-        let physics = Physics {
-            time_step_s: 1e-9,
-            scheme: Scheme::Verlet,
-            gear_c0: GearC0::ThreeSixteenths,
-            beams: None,
-            pair_contact: None,
-            plate: None,
-            background_damping_per_s: None,
-        };
+        let physics = verlet_physics(None);
         let mut sim = Simulation::new(physics, particles, Beams::default(), Loads::default());
         sim.particles.vel[10].x = 1e300;
         sim.particles.angvel[4000].z = -1e300;
@@ -1007,15 +1012,7 @@ mod tests {
         let mut beams = Beams::default();
         beams.push_unstressed(&particles, 0, 1, 0.02, 0.05);
         let bp = BeamPhysics { section: BeamSection::circular(5e-4, 6e9, 6e9, 6.0), failure: None };
-        let physics = Physics {
-            time_step_s: 1e-9,
-            scheme: Scheme::Verlet,
-            gear_c0: GearC0::ThreeSixteenths,
-            beams: Some(bp),
-            pair_contact: None,
-            plate: None,
-            background_damping_per_s: None,
-        };
+        let physics = verlet_physics(Some(bp));
         let mut sim = Simulation::new(physics, particles, beams, Loads::default());
         sim.beams.ends[0] = [0, 7];
         sim.beam_pass(&bp);
@@ -1057,15 +1054,7 @@ mod tests {
         }
         let section = BeamSection::circular(5e-4, 6e9, 6e9, 6.0).with_shear_flexibility(1.0);
         let bp = BeamPhysics { section, failure: Some(CompressionRule::Symmetric) };
-        let physics = Physics {
-            time_step_s: 1e-9,
-            scheme: Scheme::Verlet,
-            gear_c0: GearC0::ThreeSixteenths,
-            beams: Some(bp),
-            pair_contact: None,
-            plate: None,
-            background_damping_per_s: None,
-        };
+        let physics = verlet_physics(Some(bp));
         let intact = beams.intact.clone();
         // `new` evaluates the forces once and so breaks beams already; undo that.
         let mut sim = Simulation::new(physics, particles, beams, Loads::default());
