@@ -23,6 +23,9 @@ use crate::bus::{Frame, Message};
 use crate::engine::neighbors::NeighborList;
 use crate::record::parquet::{Cell, Table, TableSpec};
 
+/// How this stage names itself in its errors.
+const WHO: &str = "fragment stage";
+
 pub struct FragmentStage {
     dir: PathBuf,
     options: AnalysisOptions,
@@ -54,7 +57,6 @@ impl FragmentStage {
     }
 
     fn handle(&mut self, msg: &Message) -> Result<()> {
-        const WHO: &str = "fragment stage";
         self.fragments.handle(msg, WHO)?;
         match msg {
             Message::BeamFailed(_) => self.broken += 1,
@@ -89,7 +91,7 @@ impl FragmentStage {
 
     fn close(mut self) -> Result<Vec<PathBuf>> {
         let mut files = vec![close(self.history)?];
-        let (topo, tracker) = self.fragments.get("fragment stage", "the end of the run")?;
+        let (topo, tracker) = self.fragments.get(WHO, "the end of the run")?;
         let Some(frame) = &self.last_frame else {
             bail!(
                 "fragment stage: the run had no Frame message (the fragment table needs the final positions: publish frames, frame interval > 0)"

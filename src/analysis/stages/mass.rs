@@ -22,6 +22,9 @@ use crate::analysis::tables::{self, meta};
 use crate::bus::Message;
 use crate::record::parquet::{Cell, Table};
 
+/// How this stage names itself in its errors.
+const WHO: &str = "mass stage";
+
 pub struct MassStage {
     dir: PathBuf,
     options: AnalysisOptions,
@@ -37,11 +40,11 @@ impl MassStage {
     }
 
     fn handle(&mut self, msg: &Message) -> Result<()> {
-        self.fragments.handle(msg, "mass stage")
+        self.fragments.handle(msg, WHO)
     }
 
     fn close(mut self) -> Result<Vec<PathBuf>> {
-        let (topo, tracker) = self.fragments.get("mass stage", "the end of the run")?;
+        let (topo, tracker) = self.fragments.get(WHO, "the end of the run")?;
         let run = RunFragments {
             masses_kg: tracker.masses_kg().to_vec(),
             particle_mass_min_kg: topo.mass_kg.iter().copied().fold(f64::INFINITY, f64::min),
