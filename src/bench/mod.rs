@@ -622,7 +622,7 @@ pub fn triad_gb_per_s(n: usize, repeats: usize) -> f64 {
 /// per candidate pair; reuse of particle data by the beams' random access is not counted (it is
 /// cache-resident for these sizes). A floor, for the gap to the bandwidth limit.
 pub fn bytes_per_step(particles: usize, beams: usize, pairs: usize) -> f64 {
-    use crate::engine::simulation::EndLoad;
+    use crate::engine::beam::BeamLoad;
     let v = 24.0; // Vec3
     let q = 32.0; // Quat
     let m = 72.0; // Mat3
@@ -632,10 +632,10 @@ pub fn bytes_per_step(particles: usize, beams: usize, pairs: usize) -> f64 {
     let corrector = 2.0 * (v + v + 4.0 * v + q + 5.0 * q + v) + v + v + 16.0;
     // Gather + plate: F and T written; x, v, ω, m, I, R read; CSR starts read.
     let gather = 2.0 * v + 3.0 * v + 16.0 + 8.0 + 8.0;
-    // Beams: ends, l0, n_i n_j, u_i u_j, two thresholds, status read; the two end slots
-    // written, then each read once by the gather with its CSR entry.
-    let slot = std::mem::size_of::<EndLoad>() as f64;
-    let beam = 8.0 + 8.0 + 2.0 * v + 2.0 * v + 16.0 + 1.0 + 2.0 * slot + 2.0 * (slot + 4.0);
+    // Beams: ends, l0, n_i n_j, u_i u_j, two thresholds, status read; load written, then read
+    // twice by the gather (once per end) with its CSR entry.
+    let load = std::mem::size_of::<BeamLoad>() as f64;
+    let beam = 8.0 + 8.0 + 2.0 * v + 2.0 * v + 16.0 + 1.0 + load + 2.0 * (load + 4.0);
     // Pairs: indices, beam, active flag; CSR entries of both ends.
     let pair = 8.0 + 4.0 + 1.0 + 2.0 * (4.0 + 1.0);
     particles as f64 * (predictor + corrector + gather) + beams as f64 * beam + pairs as f64 * pair

@@ -76,29 +76,6 @@ impl Lane for f64 {
     }
 }
 
-/// Runs `f` compiled for AVX2 where the CPU has it, and as built (SSE2) elsewhere.
-///
-/// The passes over particles are plain loops over `Vec3` and quaternion arrays; the baseline
-/// build gives LLVM 128-bit registers only, so a quaternion takes two of everything. Inlined
-/// into a `target_feature` function, the same loop gets the 256-bit registers (callgrind counts
-/// in docs/performance.md, session 12). The bits are the same on either path: AVX2 brings no
-/// fused multiply–add, Rust never contracts `a * b + c`, and LLVM reorders no floating-point
-/// sum, so every lane goes through the same IEEE operations as the scalar code. `f` must be
-/// `#[inline(always)]` (a closure attribute) for its body to be compiled with the feature.
-#[inline(always)]
-pub fn with_avx2<R>(f: impl FnOnce() -> R) -> R {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        #[target_feature(enable = "avx2")]
-        unsafe fn run<R>(f: impl FnOnce() -> R) -> R {
-            f()
-        }
-        // SAFETY: the CPU has AVX2, checked on the line above.
-        return unsafe { run(f) };
-    }
-    f()
-}
-
 #[cfg(target_arch = "x86_64")]
 pub(crate) use avx::F4;
 

@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use super::beam::{self, BeamSection, CompressionRule};
+use super::beam::{self, BeamLoad, BeamSection, CompressionRule};
 use super::contact::{self, ContactLaw, PairLoad};
 use super::energy::{Energies, EnergyLedger, Powers, Quadrature};
 use super::integrate::{GearC0, Integrator, Scheme};
-use super::lanes::{Lane, M3, V3, with_avx2};
+use super::lanes::{Lane, M3, V3};
 use super::math::{Mat3, Vec3, rotation_matrix};
 use super::neighbors::NeighborList;
 use super::reduce::{BLOCK, block_sum};
@@ -181,8 +181,7 @@ pub struct Simulation {
     pub file_order: Option<std::sync::Arc<super::layout::FileOrder>>,
     integrator: Integrator,
     beam_adjacency: BeamAdjacency,
-    /// Two slots a beam, indexed by its adjacency entries 2b + side: what beam b puts on each end.
-    end_load: Vec<EndLoad>,
+    beam_load: Vec<BeamLoad>,
     beam_status: Vec<u8>,
     neighbors: Option<NeighborList>,
     /// For each candidate pair, the beam joining it, or NO_BEAM.
@@ -209,7 +208,7 @@ impl Simulation {
         let neighbors = physics.pair_contact.map(|c| NeighborList::new(n, c.skin_m));
         let mut sim = Self {
             physics,
-            end_load: vec![EndLoad::default(); 2 * beams.len()],
+            beam_load: vec![BeamLoad::default(); beams.len()],
             beam_status,
             particles,
             beams,
@@ -349,15 +348,15 @@ impl Simulation {
         self.times.gather += t2.elapsed();
     }
 
-    /// Every intact beam's load into its own two end slots, in blocks of `BLOCK` beams; returns
-    /// how many beams meet the failure criterion (flagged `BEAM_BREAKING`, with no load). A broken
-    /// beam's slots keep the zero load written when it broke.
+    /// Every intact beam's load into its own slot, in blocks of `BLOCK` beams; returns how many
+    /// beams meet the failure criterion (flagged `BEAM_BREAKING`, with no load). A broken beam's
+    /// slot keeps the zero load written when it broke.
     fn beam_pass(&mut self, bp: &BeamPhysics) -> usize {
         let p = &self.particles;
         let b = &self.beams;
         let (pos, rot) = (&p.pos[..], &p.rot[..]);
-        self.end_load
-            .par_chunks_mut(2 * BLOCK)
+        self.beam_load
+            .par_chunks_mut(BLOCK)
             .zip(self.beam_status.par_chunks_mut(BLOCK))
             .enumerate()
             .map(|(c, (loads, status))| beam_block(c * BLOCK, loads, status, BeamPassInput { pos, rot, beams: b, bp }))
@@ -446,36 +445,31 @@ impl Simulation {
             .into_par_iter()
             .enumerate()
             .for_each(|(c, (loads, active, power))| {
-                with_avx2(
-                    #[inline(always)]
-                    || {
-                        let (lo, hi) = (c * BLOCK, c * BLOCK + loads.len());
-                        let mut sum = [0.0; 2];
-                        for ((out, on), (&[i, j], &beam)) in
-                            loads.iter_mut().zip(active.iter_mut()).zip(pairs[lo..hi].iter().zip(&pair_beam[lo..hi]))
-                        {
-                            *on = 0;
-                            if !between_bonded && beam != NO_BEAM && intact[beam as usize] {
-                                continue;
-                            }
-                            let (i, j) = (i as usize, j as usize);
-                            if let Some(load) = contact::pair_load(
-                                &pc.law,
-                                [&p.pos[i], &p.pos[j]],
-                                [&p.vel[i], &p.vel[j]],
-                                [&p.angvel[i], &p.angvel[j]],
-                                [p.radius[i], p.radius[j]],
-                                [p.mass[i], p.mass[j]],
-                            ) {
-                                sum[0] += load.damping_power_w;
-                                sum[1] += load.friction_power_w;
-                                *out = load;
-                                *on = 1;
-                            }
-                        }
-                        *power = sum;
-                    },
-                )
+                let (lo, hi) = (c * BLOCK, c * BLOCK + loads.len());
+                let mut sum = [0.0; 2];
+                for ((out, on), (&[i, j], &beam)) in
+                    loads.iter_mut().zip(active.iter_mut()).zip(pairs[lo..hi].iter().zip(&pair_beam[lo..hi]))
+                {
+                    *on = 0;
+                    if !between_bonded && beam != NO_BEAM && intact[beam as usize] {
+                        continue;
+                    }
+                    let (i, j) = (i as usize, j as usize);
+                    if let Some(load) = contact::pair_load(
+                        &pc.law,
+                        [&p.pos[i], &p.pos[j]],
+                        [&p.vel[i], &p.vel[j]],
+                        [&p.angvel[i], &p.angvel[j]],
+                        [p.radius[i], p.radius[j]],
+                        [p.mass[i], p.mass[j]],
+                    ) {
+                        sum[0] += load.damping_power_w;
+                        sum[1] += load.friction_power_w;
+                        *out = load;
+                        *on = 1;
+                    }
+                }
+                *power = sum;
             });
     }
 
@@ -487,7 +481,7 @@ impl Simulation {
         let plate = self.physics.plate.map(|plate| (plate.law, plate.motion.height(t), plate.motion.velocity(t)));
         let background = self.physics.background_damping_per_s;
         let beam_adj = &self.beam_adjacency;
-        let end_load = &self.end_load[..];
+        let beam_load = &self.beam_load[..];
         let pair = self.neighbors.as_ref().map(|nl| (nl, &self.pair_load[..], &self.pair_active[..]));
         let p = &mut self.particles;
         let (vel, angvel, mass, inertia, pos, radius) = (&p.vel, &p.angvel, &p.mass, &p.inertia, &p.pos, &p.radius);
@@ -495,53 +489,50 @@ impl Simulation {
             .into_par_iter()
             .enumerate()
             .for_each(|(c, (forces, torques, plate_sum))| {
-                with_avx2(
-                    #[inline(always)]
-                    || {
-                        let lo = c * BLOCK;
-                        let mut acc = [0.0f64; 5];
-                        for (o, (f, t)) in forces.iter_mut().zip(torques.iter_mut()).enumerate() {
-                            let k = lo + o;
-                            let mut force = Vec3::zeros();
-                            let mut torque = Vec3::zeros();
-                            if has_beams {
-                                // Entry e = 2b + side is the slot of that end, its sign applied.
-                                for &e in beam_adj.live_of(k) {
-                                    let load = &end_load[e as usize];
-                                    force += load.force;
-                                    torque += load.torque;
-                                }
-                            }
-                            if let Some((nl, loads, active)) = pair {
-                                for &e in &nl.adj[nl.adj_start[k] as usize..nl.adj_start[k + 1] as usize] {
-                                    if active[(e / 2) as usize] == 0 {
-                                        continue;
-                                    }
-                                    let load = &loads[(e / 2) as usize];
-                                    let side = (e % 2) as usize;
-                                    force += load.force_j * (2.0 * side as f64 - 1.0);
-                                    torque += load.torque[side];
-                                }
-                            }
-                            if let Some((law, z_w, v_w)) = &plate {
-                                let l = contact::plate_load(law, pos[k].z, vel[k].z, radius[k], mass[k], *z_w, *v_w);
-                                force.z += l.force_z_n;
-                                acc[0] += l.plate_power_w;
-                                acc[1] += l.damping_power_w;
-                                acc[2] += l.force_z_n;
-                                acc[3] += (l.overlap_m > 0.0) as u8 as f64;
-                                acc[4] = acc[4].max(l.overlap_m);
-                            }
-                            if let Some(drag) = background {
-                                force -= vel[k] * (drag * mass[k]);
-                                torque -= angvel[k] * (drag * inertia[k]);
-                            }
-                            *f = force;
-                            *t = torque;
+                let lo = c * BLOCK;
+                let mut acc = [0.0f64; 5];
+                for (o, (f, t)) in forces.iter_mut().zip(torques.iter_mut()).enumerate() {
+                    let k = lo + o;
+                    let mut force = Vec3::zeros();
+                    let mut torque = Vec3::zeros();
+                    if has_beams {
+                        for &e in beam_adj.live_of(k) {
+                            let load = &beam_load[(e / 2) as usize];
+                            let side = (e % 2) as usize;
+                            // End i gets −F_j: a product by ∓1 instead of a branch, which the
+                            // random sides would mispredict (the same bits: x·(−1) = −x).
+                            force += load.force_j * (2.0 * side as f64 - 1.0);
+                            torque += load.torque[side];
                         }
-                        *plate_sum = acc;
-                    },
-                )
+                    }
+                    if let Some((nl, loads, active)) = pair {
+                        for &e in &nl.adj[nl.adj_start[k] as usize..nl.adj_start[k + 1] as usize] {
+                            if active[(e / 2) as usize] == 0 {
+                                continue;
+                            }
+                            let load = &loads[(e / 2) as usize];
+                            let side = (e % 2) as usize;
+                            force += load.force_j * (2.0 * side as f64 - 1.0);
+                            torque += load.torque[side];
+                        }
+                    }
+                    if let Some((law, z_w, v_w)) = &plate {
+                        let l = contact::plate_load(law, pos[k].z, vel[k].z, radius[k], mass[k], *z_w, *v_w);
+                        force.z += l.force_z_n;
+                        acc[0] += l.plate_power_w;
+                        acc[1] += l.damping_power_w;
+                        acc[2] += l.force_z_n;
+                        acc[3] += (l.overlap_m > 0.0) as u8 as f64;
+                        acc[4] = acc[4].max(l.overlap_m);
+                    }
+                    if let Some(drag) = background {
+                        force -= vel[k] * (drag * mass[k]);
+                        torque -= angvel[k] * (drag * inertia[k]);
+                    }
+                    *f = force;
+                    *t = torque;
+                }
+                *plate_sum = acc;
             });
     }
 
@@ -771,9 +762,9 @@ impl Simulation {
     pub(crate) fn finish_restore(&mut self) {
         self.beam_adjacency = BeamAdjacency::build(self.particles.len(), &self.beams);
         self.refresh_pair_arrays();
-        for (slots, &status) in self.end_load.chunks_exact_mut(2).zip(&self.beam_status) {
+        for (load, &status) in self.beam_load.iter_mut().zip(&self.beam_status) {
             if status != BEAM_OK {
-                slots.fill(EndLoad::default());
+                *load = BeamLoad::default();
             }
         }
         self.failures.clear();
@@ -807,16 +798,6 @@ pub fn beam_deformation_now(p: &Particles, b: &Beams, k: usize) -> beam::BeamDef
     )
 }
 
-/// What a beam puts on one of its ends, lab frame: force \[N] and torque \[N·m]. A beam's two
-/// slots sit side by side at 2b and 2b + 1, the adjacency entries of its ends, so that the
-/// gather adds a slot as it is, with no beam index to derive and no sign to apply
-/// (docs/performance.md, session 12).
-#[derive(Clone, Copy, Debug, Default)]
-pub(crate) struct EndLoad {
-    force: Vec3,
-    torque: Vec3,
-}
-
 /// What every block of the beam pass reads.
 #[derive(Clone, Copy)]
 struct BeamPassInput<'a> {
@@ -835,12 +816,12 @@ struct BeamPassInput<'a> {
 /// every end of its beams inside the particle arrays. (`Simulation`'s state is public, so
 /// nothing checked earlier could be relied on.) The ends are scanned with one branch-free
 /// maximum, which vectorises, over 16 KB that the kernel reads next anyway.
-fn beam_block(lo: usize, loads: &mut [EndLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
     let BeamPassInput { pos, rot, beams: b, .. } = input;
     let hi = lo + status.len();
     let n_beams = b.ends.len();
     assert!(
-        loads.len() == 2 * status.len()
+        loads.len() == status.len()
             && hi <= n_beams
             && [
                 b.rest_length.len(),
@@ -872,7 +853,7 @@ fn beam_block(lo: usize, loads: &mut [EndLoad], status: &mut [u8], input: BeamPa
 /// The CPU has AVX2, and the bounds hold as for [`beam_block_lanes`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn beam_block_avx2(lo: usize, loads: &mut [EndLoad], status: &mut [u8], input: BeamPassInput) -> usize {
+unsafe fn beam_block_avx2(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
     // SAFETY: passed on from the caller.
     unsafe { beam_block_lanes::<super::lanes::F4>(lo, loads, status, input) }
 }
@@ -881,13 +862,13 @@ unsafe fn beam_block_avx2(lo: usize, loads: &mut [EndLoad], status: &mut [u8], i
 /// beam in the spare lanes and drops their results.
 ///
 /// # Safety
-/// `loads` is twice as long as `status`; beams `lo..lo + status.len()` exist in every per-beam array of
+/// `loads` is as long as `status`; beams `lo..lo + status.len()` exist in every per-beam array of
 /// `input.beams`; and both ends of each of them are below `input.pos.len()` and `input.rot.len()`
 /// (what `beam_block` checks).
 #[inline(always)]
 unsafe fn beam_block_lanes<L: Lane>(
     lo: usize,
-    loads: &mut [EndLoad],
+    loads: &mut [BeamLoad],
     status: &mut [u8],
     input: BeamPassInput,
 ) -> usize {
@@ -925,7 +906,7 @@ unsafe fn beam_group<L: Lane>(
     lo: usize,
     group: &[usize; 4],
     live: usize,
-    loads: &mut [EndLoad],
+    loads: &mut [BeamLoad],
     status: &mut [u8],
     input: BeamPassInput,
 ) -> usize {
@@ -961,20 +942,17 @@ unsafe fn beam_group<L: Lane>(
         )
     });
     let load = beam::load_lanes(&bp.section, &def);
-    // End i's force, −F_j, as the product by −1 that the gather applied before (the same bits).
-    let force_i = load.force_j.scale(L::splat(-1.0));
     let failing = terms.map_or(0, |t| t.fails_mask());
     let mut breaking = 0;
     for (l, &o) in group.iter().enumerate().take(live) {
-        // SAFETY: o < status.len(), and loads.len() == 2·status.len() (the contract).
-        let (st, ends) = unsafe { (status.get_unchecked_mut(o), loads.get_unchecked_mut(2 * o..2 * o + 2)) };
+        // SAFETY: o < status.len() == loads.len() (the contract).
+        let (st, ld) = unsafe { (status.get_unchecked_mut(o), loads.get_unchecked_mut(o)) };
         if (failing >> l) & 1 == 1 {
             *st = BEAM_BREAKING;
-            ends.fill(EndLoad::default());
+            *ld = BeamLoad::default();
             breaking += 1;
         } else {
-            ends[0] = EndLoad { force: force_i.lane(l), torque: load.torque[0].lane(l) };
-            ends[1] = EndLoad { force: load.force_j.lane(l), torque: load.torque[1].lane(l) };
+            *ld = load.lane(l);
         }
     }
     breaking
@@ -1084,7 +1062,7 @@ mod tests {
         for (k, s) in sim.beam_status.iter_mut().enumerate() {
             *s = if sim.beams.intact[k] { BEAM_OK } else { BEAM_BROKEN };
         }
-        sim.end_load.fill(EndLoad::default());
+        sim.beam_load.fill(BeamLoad::default());
         let breaking = sim.beam_pass(&bp);
         let (p, b) = (&sim.particles, &sim.beams);
         let bits = |v: Vec3| [v.x, v.y, v.z].map(f64::to_bits);
@@ -1104,22 +1082,21 @@ mod tests {
             let fails =
                 beam::failure_terms(&def, b.strain_threshold[k], b.bending_threshold[k], CompressionRule::Symmetric)
                     .fails();
-            let [at_i, at_j] = [sim.end_load[2 * k], sim.end_load[2 * k + 1]];
+            let got = &sim.beam_load[k];
             if !b.intact[k] {
                 assert_eq!(sim.beam_status[k], BEAM_BROKEN);
-                assert_eq!([bits(at_i.force), bits(at_j.force)], [[0; 3]; 2], "beam {k} broken before");
+                assert_eq!(bits(got.force_j), [0; 3], "beam {k} broken before");
             } else if fails {
                 expected_breaking += 1;
                 assert_eq!(sim.beam_status[k], BEAM_BREAKING, "beam {k}");
-                assert_eq!([bits(at_i.force), bits(at_j.force)], [[0; 3]; 2]);
+                assert_eq!(bits(got.force_j), [0; 3]);
             } else {
                 assert_eq!(sim.beam_status[k], BEAM_OK, "beam {k}");
                 exact_kept += exact as usize;
                 let want = beam::load(&section, &def, b.rest_length[k]);
-                assert_eq!(bits(at_j.force), bits(want.force_j), "force of beam {k}");
-                assert_eq!(bits(at_i.force), bits(want.force_j * -1.0), "force on end i of beam {k}");
-                assert_eq!(bits(at_i.torque), bits(want.torque[0]), "torque i of beam {k}");
-                assert_eq!(bits(at_j.torque), bits(want.torque[1]), "torque j of beam {k}");
+                assert_eq!(bits(got.force_j), bits(want.force_j), "force of beam {k}");
+                assert_eq!(bits(got.torque[0]), bits(want.torque[0]), "torque i of beam {k}");
+                assert_eq!(bits(got.torque[1]), bits(want.torque[1]), "torque j of beam {k}");
             }
         }
         assert_eq!(breaking, expected_breaking);

@@ -5,7 +5,6 @@
 use rayon::prelude::*;
 
 use super::CHUNK;
-use crate::engine::lanes::with_avx2;
 use crate::engine::math::{Quat, Vec3, lab_angular_velocity, pure, quat_derivative};
 use crate::engine::state::Particles;
 
@@ -160,28 +159,23 @@ impl Gear6 {
         )
             .into_par_iter()
             .for_each(|((x, v, th), (q, w, rot, qh))| {
-                with_avx2(
-                    #[inline(always)]
-                    || {
-                        let m = x.len();
-                        let (v, th, q, w, rot, qh) =
-                            (&mut v[..m], &mut th[..m], &mut q[..m], &mut w[..m], &mut rot[..m], &mut qh[..m]);
-                        for i in 0..m {
-                            let mut r = [x[i], v[i] * dt, th[i][0], th[i][1], th[i][2], th[i][3]];
-                            taylor(&mut r);
-                            x[i] = r[0];
-                            v[i] = r[1] * inv_dt;
-                            th[i].copy_from_slice(&r[2..]);
-                            let qhi = &mut qh[i];
-                            let mut r = [q[i], qhi[0], qhi[1], qhi[2], qhi[3], qhi[4]];
-                            taylor(&mut r);
-                            q[i] = r[0];
-                            qhi.copy_from_slice(&r[1..]);
-                            w[i] = lab_angular_velocity(&q[i], &(qhi[0] * inv_dt));
-                            rot[i] = crate::engine::math::rotation_matrix(&q[i]);
-                        }
-                    },
-                )
+                let m = x.len();
+                let (v, th, q, w, rot, qh) =
+                    (&mut v[..m], &mut th[..m], &mut q[..m], &mut w[..m], &mut rot[..m], &mut qh[..m]);
+                for i in 0..m {
+                    let mut r = [x[i], v[i] * dt, th[i][0], th[i][1], th[i][2], th[i][3]];
+                    taylor(&mut r);
+                    x[i] = r[0];
+                    v[i] = r[1] * inv_dt;
+                    th[i].copy_from_slice(&r[2..]);
+                    let qhi = &mut qh[i];
+                    let mut r = [q[i], qhi[0], qhi[1], qhi[2], qhi[3], qhi[4]];
+                    taylor(&mut r);
+                    q[i] = r[0];
+                    qhi.copy_from_slice(&r[1..]);
+                    w[i] = lab_angular_velocity(&q[i], &(qhi[0] * inv_dt));
+                    rot[i] = crate::engine::math::rotation_matrix(&q[i]);
+                }
             });
     }
 
@@ -209,35 +203,30 @@ impl Gear6 {
         )
             .into_par_iter()
             .for_each(|((x, v, th, f, mass), (q, w, qh, t, inertia))| {
-                with_avx2(
-                    #[inline(always)]
-                    || {
-                        let m = x.len();
-                        let (v, th, f, mass) = (&mut v[..m], &mut th[..m], &f[..m], &mass[..m]);
-                        let (q, w, qh, t, inertia) = (&mut q[..m], &mut w[..m], &mut qh[..m], &t[..m], &inertia[..m]);
-                        for i in 0..m {
-                            let delta = f[i] * (h2 / mass[i]) - th[i][0];
-                            x[i] += delta * c[0];
-                            v[i] += delta * (c[1] * inv_dt);
-                            for k in 0..4 {
-                                th[i][k] = (th[i][k] + delta * c[k + 2]).map(flush_subnormal);
-                            }
-                            let qhi = &mut qh[i];
-                            let q_dot = qhi[0] * inv_dt;
-                            let q_ddot = quat_second_derivative(&q[i], &q_dot, &(t[i] / inertia[i]));
-                            let delta = q_ddot * h2 - qhi[1];
-                            q[i] += delta * c[0];
-                            for k in 0..5 {
-                                qhi[k] += delta * c[k + 1];
-                            }
-                            // Keep q on the unit sphere and q̇ tangent to it (q·q̇ = 0 for unit q).
-                            q[i] = q[i].normalize();
-                            let radial = q[i].coords.dot(&qhi[0].coords);
-                            qhi[0] -= q[i] * radial;
-                            w[i] = lab_angular_velocity(&q[i], &(qhi[0] * inv_dt));
-                        }
-                    },
-                )
+                let m = x.len();
+                let (v, th, f, mass) = (&mut v[..m], &mut th[..m], &f[..m], &mass[..m]);
+                let (q, w, qh, t, inertia) = (&mut q[..m], &mut w[..m], &mut qh[..m], &t[..m], &inertia[..m]);
+                for i in 0..m {
+                    let delta = f[i] * (h2 / mass[i]) - th[i][0];
+                    x[i] += delta * c[0];
+                    v[i] += delta * (c[1] * inv_dt);
+                    for k in 0..4 {
+                        th[i][k] = (th[i][k] + delta * c[k + 2]).map(flush_subnormal);
+                    }
+                    let qhi = &mut qh[i];
+                    let q_dot = qhi[0] * inv_dt;
+                    let q_ddot = quat_second_derivative(&q[i], &q_dot, &(t[i] / inertia[i]));
+                    let delta = q_ddot * h2 - qhi[1];
+                    q[i] += delta * c[0];
+                    for k in 0..5 {
+                        qhi[k] += delta * c[k + 1];
+                    }
+                    // Keep q on the unit sphere and q̇ tangent to it (q·q̇ = 0 for unit q).
+                    q[i] = q[i].normalize();
+                    let radial = q[i].coords.dot(&qhi[0].coords);
+                    qhi[0] -= q[i] * radial;
+                    w[i] = lab_angular_velocity(&q[i], &(qhi[0] * inv_dt));
+                }
             });
     }
 }

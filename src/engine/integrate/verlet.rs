@@ -4,7 +4,6 @@
 use rayon::prelude::*;
 
 use super::CHUNK;
-use crate::engine::lanes::with_avx2;
 use crate::engine::math::{Vec3, quat_from_rotation_vector, rotation_matrix};
 use crate::engine::state::Particles;
 
@@ -44,20 +43,15 @@ impl Verlet {
         )
             .into_par_iter()
             .for_each(|(x, v, q, w, rot, a)| {
-                with_avx2(
-                    #[inline(always)]
-                    || {
-                        let m = x.len();
-                        let (v, q, w, rot, a) = (&mut v[..m], &mut q[..m], &mut w[..m], &mut rot[..m], &a[..m]);
-                        for i in 0..m {
-                            v[i] += a[i][0] * h;
-                            x[i] += v[i] * dt;
-                            w[i] += a[i][1] * h;
-                            q[i] = (quat_from_rotation_vector(&(w[i] * dt)) * q[i]).normalize();
-                            rot[i] = rotation_matrix(&q[i]);
-                        }
-                    },
-                )
+                let m = x.len();
+                let (v, q, w, rot, a) = (&mut v[..m], &mut q[..m], &mut w[..m], &mut rot[..m], &a[..m]);
+                for i in 0..m {
+                    v[i] += a[i][0] * h;
+                    x[i] += v[i] * dt;
+                    w[i] += a[i][1] * h;
+                    q[i] = (quat_from_rotation_vector(&(w[i] * dt)) * q[i]).normalize();
+                    rot[i] = rotation_matrix(&q[i]);
+                }
             });
     }
 
@@ -80,19 +74,14 @@ impl Verlet {
         )
             .into_par_iter()
             .for_each(|((v, w, a), (f, t, mass, inertia))| {
-                with_avx2(
-                    #[inline(always)]
-                    || {
-                        let m = v.len();
-                        let (w, a, f, t, mass, inertia) =
-                            (&mut w[..m], &mut a[..m], &f[..m], &t[..m], &mass[..m], &inertia[..m]);
-                        for i in 0..m {
-                            a[i] = [f[i] / mass[i], t[i] / inertia[i]];
-                            v[i] += a[i][0] * h;
-                            w[i] += a[i][1] * h;
-                        }
-                    },
-                )
+                let m = v.len();
+                let (w, a, f, t, mass, inertia) =
+                    (&mut w[..m], &mut a[..m], &f[..m], &t[..m], &mass[..m], &inertia[..m]);
+                for i in 0..m {
+                    a[i] = [f[i] / mass[i], t[i] / inertia[i]];
+                    v[i] += a[i][0] * h;
+                    w[i] += a[i][1] * h;
+                }
             });
     }
 }
