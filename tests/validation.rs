@@ -123,7 +123,7 @@ fn a_vibrating_plate_needs_a_positive_period_and_a_non_negative_amplitude() {
 #[test]
 fn a_non_positive_time_step_is_refused() {
     let text = with("integrator", "time_step_s = -1e-9");
-    assert_names(&errors(&text), "integrator.time_step_s", line_of(&text, "time_step_s"), &["-0.000000001", "> 0"]);
+    assert_names(&errors(&text), "integrator.time_step_s", line_of(&text, "time_step_s"), &["-1e-9", "> 0"]);
 }
 
 #[test]

@@ -86,12 +86,15 @@ pub fn build(scene: &Scene) -> Result<BuiltScene, SceneErrors> {
 }
 
 /// Whether a range error leaves the particles themselves undefined (then no state is built and
-/// only the range errors are reported).
+/// only the range errors are reported). A bad gap or plate height misplaces the bulk sample: an
+/// overlap found then would blame a key the user never set.
 fn blocks_the_state(e: &SceneError) -> bool {
     e.field == "particles"
         || e.field.starts_with("particles.sphere")
         || e.field.starts_with("particles.lattice_ball")
         || e.field == "particles.random_rotation"
+        || e.field == "particles.gap_m"
+        || e.field == "target.height_m"
 }
 
 /// A bulk source of particles and beams: spheres (radius \[m], centre), the bonded pairs, and the
@@ -362,7 +365,8 @@ fn overlap_errors(particles: &Particles, max_fraction: f64) -> Option<SceneError
     Some(SceneError::new(
         "particles.max_initial_overlap_fraction",
         format!(
-            "{max_fraction} exceeded by {} pair(s) at t = 0 (deepest {worst:.4} R_min): {}",
+            "{} exceeded by {} pair(s) at t = 0 (deepest {worst:.4} R_min): {}",
+            super::fmt_number(max_fraction),
             deep.len(),
             listed.join(", ")
         ),

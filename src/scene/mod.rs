@@ -11,7 +11,7 @@ mod validate;
 
 pub use build::{BuiltScene, build};
 pub use locate::{Location, locate};
-pub use validate::{SceneError, SceneErrors, validate};
+pub use validate::{SceneError, SceneErrors, fmt_number, validate};
 
 use serde::{Deserialize, Serialize};
 use std::path::Path;

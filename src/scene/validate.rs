@@ -1,6 +1,6 @@
 //! Range checks of a scene, before anything runs. Every problem is reported, not just the first.
 
-use super::{Scene, TargetKind};
+use super::{Recorder, Scene, TargetKind};
 
 /// One problem of a scene: the field, the value found and what is allowed.
 #[derive(Clone, Debug, PartialEq)]
@@ -140,28 +140,84 @@ pub const MAX_STEPS: u64 = 1 << 53;
 /// Most sites of a lattice ball (10⁷: ~440 times the paper's specimen, a few GB of state).
 pub const MAX_LATTICE_SITES: f64 = 1e7;
 
+/// Fastest impact (and plate) speed \[m/s]: 30 times the fastest impacts studied (≤ 300 m/s,
+/// model.md), far into hypervelocity, where a brittle-solid DEM of elastic beams and Hertz
+/// contacts no longer applies.
+pub const MAX_SPEED_M_PER_S: f64 = 1e4;
+
+/// Largest gap between a bulk sample and the plate, and largest |plate height| \[m]. There is no
+/// gravity, so the gap is free flight: 1 m at 145 m/s is already 2.3·10⁶ steps of 3 ns before the
+/// contact, and far beyond it the positions lose the digits that resolve an overlap (at 10³⁰⁰ m
+/// every sphere of a specimen has the same height).
+pub const MAX_PLACEMENT_M: f64 = 1.0;
+
+/// Largest plate amplitude \[m]: 50 times the largest studied (10–200 µm, model.md §4.3), and
+/// below the size of the specimens (6–16 mm).
+pub const MAX_AMPLITUDE_M: f64 = 1e-2;
+
+/// Fewest time steps per plate period: the engine samples the sine once per step, and below ~20
+/// samples a period the plate jumps a large part of its amplitude per step, so neither its motion
+/// nor the plate work's quadrature is resolved (a period of 10⁻³⁰⁰ s made forces of 10²⁸⁸ N).
+pub const MIN_STEPS_PER_PERIOD: f64 = 20.0;
+
+/// Largest background drag per step, c·Δt: the drag −c·m·v applied explicitly takes the fraction
+/// c·Δt of the velocity in one step; beyond 1 it reverses the velocity (no longer a drag) and
+/// beyond 2 it grows without bound.
+pub const MAX_DRAG_PER_STEP: f64 = 1.0;
+
+/// A number for a message: Rust's shortest round-trip decimal from 10⁻⁶ to 10¹⁶, the shortest
+/// round-trip scientific form (`1e-300`, `-3e-9`) outside, where the decimal would spell out
+/// more zeros than anyone can count (a 300-digit `0.000…1` for 1e-300).
+pub fn fmt_number(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-6..1e16).contains(&v.abs()) { v.to_string() } else { format!("{v:e}") }
+}
+
 /// Collects range violations.
 struct Checker(Vec<SceneError>);
 
 impl Checker {
-    fn positive(&mut self, field: &str, v: f64) {
-        if !(v.is_finite() && v > 0.0) {
-            self.0.push(SceneError::new(field, v.to_string(), "a finite number > 0"));
+    fn push(&mut self, field: &str, v: f64, allowed: impl Into<String>) {
+        self.0.push(SceneError::new(field, fmt_number(v), allowed));
+    }
+    fn positive(&mut self, field: &str, v: f64) -> bool {
+        let ok = v.is_finite() && v > 0.0;
+        if !ok {
+            self.push(field, v, "a finite number > 0");
+        }
+        ok
+    }
+    fn non_negative(&mut self, field: &str, v: f64) -> bool {
+        let ok = v.is_finite() && v >= 0.0;
+        if !ok {
+            self.push(field, v, "a finite number ≥ 0");
+        }
+        ok
+    }
+    /// In [0, max], one error either way; `unit_and_why` follows the bound in the message.
+    fn non_negative_up_to(&mut self, field: &str, v: f64, max: f64, unit_and_why: &str) {
+        if self.non_negative(field, v) && v > max {
+            self.push(field, v, format!("at most {}{unit_and_why}", fmt_number(max)));
         }
     }
-    fn non_negative(&mut self, field: &str, v: f64) {
-        if !(v.is_finite() && v >= 0.0) {
-            self.0.push(SceneError::new(field, v.to_string(), "a finite number ≥ 0"));
+    /// A duration of at least one time step `dt` (when `dt` itself is valid), one error either way.
+    fn duration(&mut self, field: &str, v: f64, dt: f64) {
+        if self.positive(field, v) && dt.is_finite() && dt > 0.0 && v < dt {
+            self.push(field, v, format!("at least one time step (integrator.time_step_s = {} s)", fmt_number(dt)));
         }
     }
     fn finite(&mut self, field: &str, v: &[f64]) {
         if !v.iter().all(|x| x.is_finite()) {
-            self.0.push(SceneError::new(field, format!("{v:?}"), "finite numbers"));
+            let list: Vec<String> = v.iter().map(|&x| fmt_number(x)).collect();
+            self.0.push(SceneError::new(field, format!("[{}]", list.join(", ")), "finite numbers"));
         }
+    }
+    fn finite_one(&mut self, field: &str, v: f64) -> bool {
+        self.finite(field, &[v]);
+        v.is_finite()
     }
     fn poisson(&mut self, field: &str, v: f64) {
         if !(v.is_finite() && v > -1.0 && v < 0.5) {
-            self.0.push(SceneError::new(field, v.to_string(), "a Poisson ratio in (−1, 0.5)"));
+            self.push(field, v, "a Poisson ratio in (−1, 0.5)");
         }
     }
 }
@@ -187,8 +243,18 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         ));
     }
     if ps.lattice_ball.is_some() || ps.specimen.is_some() {
-        c.non_negative("particles.impact_velocity_m_per_s", ps.impact_velocity_m_per_s);
-        c.non_negative("particles.gap_m", ps.gap_m);
+        c.non_negative_up_to(
+            "particles.impact_velocity_m_per_s",
+            ps.impact_velocity_m_per_s,
+            MAX_SPEED_M_PER_S,
+            " m/s (beyond it the brittle-solid model does not apply)",
+        );
+        c.non_negative_up_to(
+            "particles.gap_m",
+            ps.gap_m,
+            MAX_PLACEMENT_M,
+            " m (free flight before the contact; positions that far lose their precision)",
+        );
     }
     if let Some(h) = &ps.specimen_hash {
         if ps.specimen.is_none() {
@@ -203,11 +269,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     }
     let f = ps.max_initial_overlap_fraction;
     if !(f.is_finite() && (0.0..1.0).contains(&f)) {
-        c.0.push(SceneError::new(
-            "particles.max_initial_overlap_fraction",
-            f.to_string(),
-            "a fraction of the smaller radius in [0, 1)",
-        ));
+        c.push("particles.max_initial_overlap_fraction", f, "a fraction of the smaller radius in [0, 1)");
     }
     if let Some(lb) = &ps.lattice_ball {
         c.positive("particles.lattice_ball.diameter_m", lb.diameter_m);
@@ -216,22 +278,22 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         // ball holds about π/6·(D/s)³ sites.
         let sites = std::f64::consts::PI / 6.0 * (lb.diameter_m / lb.spacing_m).powi(3);
         if sites.is_finite() && sites > MAX_LATTICE_SITES {
-            c.0.push(SceneError::new(
+            c.push(
                 "particles.lattice_ball.spacing_m",
-                lb.spacing_m.to_string(),
+                lb.spacing_m,
                 format!(
                     "at least {:e} m for the diameter {} m (at most {MAX_LATTICE_SITES:e} lattice sites)",
                     lb.diameter_m * (std::f64::consts::PI / 6.0 / MAX_LATTICE_SITES).cbrt(),
-                    lb.diameter_m
+                    fmt_number(lb.diameter_m)
                 ),
-            ));
+            );
         }
         if lb.spacing_m.is_finite() && lb.diameter_m.is_finite() && lb.spacing_m >= lb.diameter_m {
-            c.0.push(SceneError::new(
+            c.push(
                 "particles.lattice_ball.spacing_m",
-                lb.spacing_m.to_string(),
-                format!("less than the ball diameter {} m", lb.diameter_m),
-            ));
+                lb.spacing_m,
+                format!("less than the ball diameter {} m", fmt_number(lb.diameter_m)),
+            );
         }
     }
     for (k, s) in ps.sphere.iter().enumerate() {
@@ -293,15 +355,16 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     c.positive("material.beam_diameter_m", m.beam_diameter_m);
     c.positive("material.beam_shear_prefactor", m.beam_shear_prefactor);
     // Any Φ ≥ 0 keeps the bending block positive definite: a = (4+Φ)/(1+Φ) > |b| = |2−Φ|/(1+Φ).
-    if !(m.beam_shear_flexibility.is_finite() && m.beam_shear_flexibility >= 0.0) {
-        c.non_negative("material.beam_shear_flexibility", m.beam_shear_flexibility);
-    } else if m.beam_shear_flexibility > 0.0 && m.beam_shear_prefactor != 6.0 {
-        c.0.push(SceneError::new(
+    if c.non_negative("material.beam_shear_flexibility", m.beam_shear_flexibility)
+        && m.beam_shear_flexibility > 0.0
+        && m.beam_shear_prefactor != 6.0
+    {
+        c.push(
             "material.beam_shear_flexibility",
-            m.beam_shear_flexibility.to_string(),
+            m.beam_shear_flexibility,
             "0 when material.beam_shear_prefactor is not 6: the flexibility already scales the \
              energy-consistent prefactor 6 to 6/(1+Φ)",
-        ));
+        );
     }
     let f = &scene.failure;
     c.positive("failure.strain_scale", f.strain_scale);
@@ -311,60 +374,114 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     match ct.damping {
         super::DampingSpec::Rate { gamma_n_per_s } => c.non_negative("contact.damping.gamma_n_per_s", gamma_n_per_s),
         super::DampingSpec::Ratio { ratio } => c.non_negative("contact.damping.ratio", ratio),
-    }
+    };
     c.non_negative("contact.friction_coefficient", ct.friction_coefficient);
     c.non_negative("contact.gamma_t_per_s", ct.gamma_t_per_s);
     c.positive("contact.skin_m", ct.skin_m);
+    let dt = scene.integrator.time_step_s;
+    let dt_ok = c.positive("integrator.time_step_s", dt);
     let t = &scene.target;
-    c.finite("target.height_m", &[t.height_m]);
+    if c.finite_one("target.height_m", t.height_m) && t.height_m.abs() > MAX_PLACEMENT_M {
+        c.push(
+            "target.height_m",
+            t.height_m,
+            format!("in [−{0}, {0}] m (positions that far lose their precision)", fmt_number(MAX_PLACEMENT_M)),
+        );
+    }
     if t.kind != TargetKind::None {
         c.positive("target.youngs_modulus_pa", t.youngs_modulus_pa);
         c.poisson("target.poisson_ratio", t.poisson_ratio);
     }
     if t.kind == TargetKind::Vibrating {
-        c.non_negative("target.amplitude_m", t.amplitude_m);
-        c.positive("target.period_s", t.period_s);
+        c.non_negative_up_to(
+            "target.amplitude_m",
+            t.amplitude_m,
+            MAX_AMPLITUDE_M,
+            " m (studied amplitudes are 10–200 µm, model.md §4.3)",
+        );
+        let min_period = MIN_STEPS_PER_PERIOD * dt;
+        let mut period_ok = c.positive("target.period_s", t.period_s);
+        if period_ok && dt_ok && t.period_s < min_period {
+            period_ok = false;
+            c.push(
+                "target.period_s",
+                t.period_s,
+                format!(
+                    "at least {MIN_STEPS_PER_PERIOD} time steps of integrator.time_step_s = {} s, i.e. ≥ {} s \
+                     (the plate's sine must be resolved)",
+                    fmt_number(dt),
+                    fmt_number(min_period)
+                ),
+            );
+        }
+        // The plate's peak speed 2πA/T is an impact speed too.
+        let (a, p) = (t.amplitude_m, t.period_s);
+        let peak = std::f64::consts::TAU * a / p;
+        if (0.0..=MAX_AMPLITUDE_M).contains(&a) && period_ok && peak > MAX_SPEED_M_PER_S {
+            c.push(
+                "target.amplitude_m",
+                a,
+                format!(
+                    "at most {} m with target.period_s = {} s: the plate's peak speed 2π·amplitude/period \
+                     (now {} m/s) at most {} m/s",
+                    fmt_number(MAX_SPEED_M_PER_S * p / std::f64::consts::TAU),
+                    fmt_number(p),
+                    fmt_number(peak),
+                    fmt_number(MAX_SPEED_M_PER_S)
+                ),
+            );
+        }
         c.finite("target.phase_rad", &[t.phase_rad]);
     }
-    c.non_negative("interactions.background_damping_per_s", scene.interactions.background_damping_per_s);
-    c.positive("integrator.time_step_s", scene.integrator.time_step_s);
+    let drag = scene.interactions.background_damping_per_s;
+    if c.non_negative("interactions.background_damping_per_s", drag) && dt_ok && drag * dt > MAX_DRAG_PER_STEP {
+        c.push(
+            "interactions.background_damping_per_s",
+            drag,
+            format!(
+                "at most {} /s with integrator.time_step_s = {} s: the drag per step c·Δt at most \
+                 {MAX_DRAG_PER_STEP} (an explicit drag beyond it reverses the velocity)",
+                fmt_number(MAX_DRAG_PER_STEP / dt),
+                fmt_number(dt)
+            ),
+        );
+    }
     let e = &scene.end;
+    // With end.time_s the quiet end is not used, but its values are still checked: a typo there
+    // would surface only once end.time_s is removed.
     if let Some(time) = e.time_s {
-        c.positive("end.time_s", time);
-        if time.is_finite() && scene.integrator.time_step_s > 0.0 && time < scene.integrator.time_step_s {
-            c.0.push(SceneError::new(
-                "end.time_s",
-                time.to_string(),
-                format!("at least one time step ({} s)", scene.integrator.time_step_s),
-            ));
-        }
-    } else {
-        c.positive("end.quiet_time_s", e.quiet_time_s);
+        c.duration("end.time_s", time, dt);
         c.positive("end.max_time_s", e.max_time_s);
-        if e.quiet_time_s.is_finite() && e.max_time_s.is_finite() && e.quiet_time_s > e.max_time_s {
-            c.0.push(SceneError::new(
-                "end.quiet_time_s",
-                e.quiet_time_s.to_string(),
-                format!("at most end.max_time_s = {} s (a longer quiet time can never be reached)", e.max_time_s),
-            ));
-        }
+    } else {
+        c.duration("end.max_time_s", e.max_time_s, dt);
+    }
+    let quiet_ok = c.positive("end.quiet_time_s", e.quiet_time_s);
+    if e.time_s.is_none() && quiet_ok && e.max_time_s.is_finite() && e.quiet_time_s > e.max_time_s {
+        c.push(
+            "end.quiet_time_s",
+            e.quiet_time_s,
+            format!(
+                "at most end.max_time_s = {} s (a longer quiet time can never be reached)",
+                fmt_number(e.max_time_s)
+            ),
+        );
     }
     // The end must be reachable in a countable number of steps: the step counter is a u64 and
     // simulated time accumulates in an f64, whose sum of 2^53 steps no longer resolves one step.
-    let dt = scene.integrator.time_step_s;
     let (end_field, end_time) = match e.time_s {
         Some(t) => ("end.time_s", t),
         None => ("end.max_time_s", e.max_time_s),
     };
-    if dt.is_finite() && dt > 0.0 && end_time.is_finite() && end_time / dt > MAX_STEPS as f64 {
-        c.0.push(SceneError::new(
+    if dt_ok && end_time.is_finite() && end_time / dt > MAX_STEPS as f64 {
+        c.push(
             end_field,
-            end_time.to_string(),
+            end_time,
             format!(
-                "at most {MAX_STEPS:e} steps of integrator.time_step_s = {dt} s, i.e. ≤ {} s",
-                MAX_STEPS as f64 * dt
+                "at most {MAX_STEPS:e} steps of integrator.time_step_s = {} s, i.e. ≤ {} s",
+                fmt_number(dt),
+                fmt_number(MAX_STEPS as f64 * dt)
             ),
-        ));
+        );
     }
     let o = &scene.output;
     for (name, steps, secs) in [
@@ -375,7 +492,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         if let (Some(n), Some(s)) = (steps, secs) {
             c.0.push(SceneError::new(
                 format!("output.{name}_interval_s"),
-                format!("{s} (with output.{name}_interval_steps = {n})"),
+                format!("{} (with output.{name}_interval_steps = {n})", fmt_number(s)),
                 format!("only one of output.{name}_interval_steps and output.{name}_interval_s"),
             ));
         }
@@ -384,11 +501,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         }
     }
     if !(o.checkpoint_interval_s.is_finite() && o.checkpoint_interval_s >= 0.0) {
-        c.0.push(SceneError::new(
-            "output.checkpoint_interval_s",
-            o.checkpoint_interval_s.to_string(),
-            "finite and >= 0 s (0 turns checkpoints off)",
-        ));
+        c.push("output.checkpoint_interval_s", o.checkpoint_interval_s, "finite and >= 0 s (0 turns checkpoints off)");
     }
     let mut seen = Vec::new();
     for r in &o.recorders {
@@ -398,13 +511,30 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
         }
         seen.push(*r);
     }
-    if let Err(e) = scene.analysis.validate() {
-        // The analysis reports "analysis.<field> = <value>: <what is allowed>".
-        let e = match e.0.split_once(" = ").and_then(|(f, rest)| rest.split_once(": ").map(|(v, a)| (f, v, a))) {
-            Some((field, value, allowed)) => SceneError::new(field, value, allowed.trim_start_matches("must be ")),
-            None => SceneError::new("analysis", e.0.clone(), "valid analysis options"),
-        };
-        c.0.push(e);
+    // The analysis stages need frames (the fragment stage the final positions, the damage stage
+    // the initial configuration) and energy samples (the energy stage); an interval of 0 steps
+    // would let the run go to its end and fail there.
+    if o.records(Recorder::Analysis) {
+        for (name, steps, why) in [
+            ("frame", o.frame_interval_steps, "its fragment and damage stages need the frames"),
+            ("energy", o.energy_interval_steps, "its energy stage needs the energy samples"),
+        ] {
+            if steps == Some(0) {
+                c.0.push(SceneError::new(
+                    format!("output.{name}_interval_steps"),
+                    "0",
+                    format!(
+                        "at least 1 while output.recorders lists \"analysis\" ({why}): set an interval, or \
+                         remove \"analysis\" from output.recorders"
+                    ),
+                ));
+            }
+        }
+    }
+    c.0.extend(scene.analysis.problems());
+    // The analysis windows against the longest the run may last.
+    if end_time.is_finite() && end_time > 0.0 {
+        c.0.extend(scene.analysis.window_problems(end_time));
     }
     if c.0.is_empty() { Ok(()) } else { Err(SceneErrors(c.0)) }
 }

@@ -24,7 +24,7 @@ use std::sync::Arc;
 
 use nalgebra::Vector3;
 
-use super::{AnalysisOptions, DamageEnd, Pen, close, need_topology, to_vectors};
+use super::{AnalysisOptions, DamageEnd, MAX_TABLE_ROWS, Pen, close, need_topology, to_vectors, window_count};
 use crate::analysis::damage::{AzimuthalCorrelation, DamageMap, PolarOrientation, damage_front};
 use crate::analysis::error::{AnalysisError, Result, bail};
 use crate::analysis::tables;
@@ -149,11 +149,16 @@ impl DamageStage {
         }
         let min_radius_m = o.azimuth_min_radius_fraction * reference.radius_m;
         let t_end = self.last_time_s.max(self.breaks.last().map_or(0.0, |b| b.time_s));
+        // A replay or a scene checked without its end could still ask for windows beyond any
+        // table: refuse before allocating or looping over them.
+        if let Some(e) = o.window_problems(t_end).first() {
+            bail!("damage stage: {e}");
+        }
         let mut files = Vec::new();
 
         // Angular distributions per window.
         let w = o.damage_window_s;
-        let n_windows = ((t_end / w).ceil() as usize).max(1);
+        let n_windows = window_count(t_end, w, MAX_TABLE_ROWS).unwrap_or(1) as usize;
         let mut initial = PolarOrientation::new(o.polar_bins)?;
         for b in 0..ends.len() {
             if topo.intact[b] {
@@ -260,7 +265,7 @@ impl DamageStage {
 
         // Damage front.
         let fw = o.front_window_s;
-        let n_eval = ((t_end / fw).ceil() as usize).max(1);
+        let n_eval = window_count(t_end, fw, MAX_TABLE_ROWS).unwrap_or(1) as usize;
         let eval: Vec<f64> = (1..=n_eval).map(|k| k as f64 * fw).collect();
         let heights: Vec<f64> = self.breaks.iter().map(|b| b.height_m).collect();
         let front = damage_front(&times, &heights, fw, &eval)?;
@@ -378,4 +383,55 @@ pub fn pool_damage_maps(paths: &[std::path::PathBuf]) -> Result<Vec<PooledDamage
         }
     }
     Ok(pooled)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::bus::Frame;
+
+    /// Topology, two frames 1 µs apart and the end of a three-particle chain, through a damage
+    /// stage with `options`; the result of its close.
+    fn run(options: &AnalysisOptions, name: &str) -> Result<Vec<PathBuf>> {
+        let dir = std::env::temp_dir().join(format!("sonofrag-damage-stage-{}-{name}", std::process::id()));
+        let mut stage = DamageStage::new(&dir, options, None)?;
+        let topology = Topology {
+            radius_m: vec![2.5e-4; 3],
+            mass_kg: vec![1.0; 3],
+            beam_ends: vec![[0, 1], [1, 2]],
+            rest_length_m: vec![5e-4; 2],
+            strain_threshold: vec![0.02; 2],
+            bending_threshold_rad: vec![0.05; 2],
+            intact: vec![true; 2],
+        };
+        stage.handle(&Message::Topology(Arc::new(topology)))?;
+        for (step, time_s) in [(0, 0.0), (333, 1e-6)] {
+            stage.handle(&Message::Frame(Arc::new(Frame {
+                step,
+                time_s,
+                position_m: vec![[0.0, 0.0, 2.5e-4], [5e-4, 0.0, 2.5e-4], [1e-3, 0.0, 2.5e-4]],
+                orientation: vec![[1.0, 0.0, 0.0, 0.0]; 3],
+                velocity_m_per_s: vec![[0.0; 3]; 3],
+                angular_velocity_rad_per_s: vec![[0.0; 3]; 3],
+            })))?;
+        }
+        let out = stage.close();
+        let _ = std::fs::remove_dir_all(&dir);
+        out
+    }
+
+    /// A window of 1e-300 s over a 1 µs run once overflowed an allocation (front) or looped for
+    /// ever (g(θ)); it is now an error naming the option, its value and the bound.
+    #[test]
+    fn tiny_windows_are_an_error_not_a_panic_or_a_hang() {
+        for (options, field) in [
+            (AnalysisOptions { front_window_s: 1e-300, ..Default::default() }, "analysis.front_window_s"),
+            (AnalysisOptions { damage_window_s: 1e-300, ..Default::default() }, "analysis.damage_window_s"),
+        ] {
+            let e = run(&options, field).unwrap_err().to_string();
+            assert!(e.contains(&format!("{field} = 1e-300")) && e.contains("table rows"), "{e}");
+        }
+        // The defaults over the same run write their tables.
+        assert_eq!(run(&AnalysisOptions::default(), "defaults").unwrap().len(), 4);
+    }
 }

@@ -52,6 +52,7 @@ use super::error::{AnalysisError, Result, bail};
 use super::fragments::FragmentTracker;
 use super::mass_distribution::{AstromParams, Normalisation};
 use crate::bus::{Message, Stage, Topology};
+use crate::scene::{SceneError, fmt_number};
 
 /// How F(m) is normalised (see `mass_distribution`): the paper's practical form per realization
 /// by default.
@@ -169,68 +170,144 @@ impl Default for AnalysisOptions {
     }
 }
 
+/// Most rows an analysis option may ask of one table: the windows of the damage front, the
+/// windows × bins of g(θ) and of the polar orientation (each also recomputed over every break so
+/// far), the cells of the damage map. 10⁶ rows are tens of MB and seconds to write; the defaults
+/// over the longest default run (400 µs) ask for at most 14 400.
+pub const MAX_TABLE_ROWS: u64 = 1_000_000;
+
+/// Windows of `window_s` covering `duration_s` (at least one), or `None` beyond `max`: the count
+/// is taken in f64 first, so a tiny window can neither overflow nor ask for a huge loop.
+pub fn window_count(duration_s: f64, window_s: f64, max: u64) -> Option<u64> {
+    let n = (duration_s / window_s).ceil().max(1.0);
+    (n <= max as f64).then_some(n as u64)
+}
+
 impl AnalysisOptions {
-    /// Checks every field; the error names the field, its value and the allowed range.
-    pub fn validate(&self) -> Result<()> {
+    /// Every field out of its range, each naming the field (`analysis.<name>`), the value and the
+    /// allowed range. The windows are checked against a run's duration by [`Self::window_problems`].
+    pub fn problems(&self) -> Vec<SceneError> {
         let o = self;
-        let pos = |name: &str, v: f64| -> Result<()> {
-            if !(v.is_finite() && v > 0.0) {
-                bail!("analysis.{name} = {v}: must be finite and > 0");
-            }
-            Ok(())
+        let mut out = Vec::new();
+        let mut bad = |name: &str, v: String, allowed: String| {
+            out.push(SceneError::new(format!("analysis.{name}"), v, allowed));
         };
-        let nonneg = |name: &str, v: f64| -> Result<()> {
-            if !(v.is_finite() && v >= 0.0) {
-                bail!("analysis.{name} = {v}: must be finite and >= 0");
+        let num = fmt_number;
+        let finite_in = |v: f64, ok: bool| v.is_finite() && ok;
+        for (name, v) in [
+            ("touching_gap_m", o.touching_gap_m),
+            ("astrom_fit_m_min", o.astrom_fit_m_min),
+            ("astrom_fit_min_particles", o.astrom_fit_min_particles),
+        ] {
+            if !finite_in(v, v >= 0.0) {
+                bad(name, num(v), "finite and >= 0".into());
             }
-            Ok(())
-        };
-        let count = |name: &str, v: usize, max: usize| -> Result<()> {
+        }
+        for (name, v, max) in [
+            ("mass_bins_per_decade", o.mass_bins_per_decade, 1000),
+            ("azimuth_bins", o.azimuth_bins, 3600),
+            ("polar_bins", o.polar_bins, 3600),
+            ("damage_map_r_bins", o.damage_map_r_bins, 10_000),
+            ("damage_map_h_bins", o.damage_map_h_bins, 10_000),
+        ] {
             if v == 0 || v > max {
-                bail!("analysis.{name} = {v}: must be in 1..={max}");
+                bad(name, v.to_string(), format!("in 1..={max}"));
             }
-            Ok(())
-        };
-        nonneg("touching_gap_m", o.touching_gap_m)?;
-        count("mass_bins_per_decade", o.mass_bins_per_decade, 1000)?;
-        nonneg("astrom_fit_m_min", o.astrom_fit_m_min)?;
-        nonneg("astrom_fit_min_particles", o.astrom_fit_min_particles)?;
-        if o.astrom_fit_m_max.is_nan() || o.astrom_fit_m_max <= o.astrom_fit_m_min {
-            bail!(
-                "analysis.astrom_fit_m_max = {}: must be > astrom_fit_m_min = {}",
-                o.astrom_fit_m_max,
-                o.astrom_fit_m_min
+        }
+        let cells = o.damage_map_r_bins as u64 * o.damage_map_h_bins as u64;
+        if cells > MAX_TABLE_ROWS && o.damage_map_r_bins <= 10_000 && o.damage_map_h_bins <= 10_000 {
+            bad(
+                "damage_map_h_bins",
+                o.damage_map_h_bins.to_string(),
+                format!(
+                    "at most {} with damage_map_r_bins = {}: the map's r × h cells at most {MAX_TABLE_ROWS}",
+                    MAX_TABLE_ROWS / o.damage_map_r_bins as u64,
+                    o.damage_map_r_bins
+                ),
+            );
+        }
+        if o.astrom_fit_m_min.is_finite() && !(o.astrom_fit_m_max > o.astrom_fit_m_min) {
+            bad(
+                "astrom_fit_m_max",
+                num(o.astrom_fit_m_max),
+                format!("> astrom_fit_m_min = {}", num(o.astrom_fit_m_min)),
             );
         }
         let s = &o.astrom_start;
         if !(0.0..=1.0).contains(&s.beta) {
-            bail!("analysis.astrom_start.beta = {}: must be in [0, 1]", s.beta);
+            bad("astrom_start.beta", num(s.beta), "in [0, 1]".into());
         }
-        if !(s.tau.is_finite() && s.tau > 0.0 && s.tau < 10.0) {
-            bail!("analysis.astrom_start.tau = {}: must be in (0, 10)", s.tau);
+        if !finite_in(s.tau, s.tau > 0.0 && s.tau < 10.0) {
+            bad("astrom_start.tau", num(s.tau), "in (0, 10)".into());
         }
-        pos("astrom_start.m0", s.m0)?;
-        pos("astrom_start.m1", s.m1)?;
-        nonneg("weibull_s_min", o.weibull_s_min)?;
-        if o.weibull_s_min >= 1.0 {
-            bail!("analysis.weibull_s_min = {}: must be in [0, 1)", o.weibull_s_min);
+        for (name, v) in [
+            ("astrom_start.m0", s.m0),
+            ("astrom_start.m1", s.m1),
+            ("damage_window_s", o.damage_window_s),
+            ("front_window_s", o.front_window_s),
+        ] {
+            if !finite_in(v, v > 0.0) {
+                bad(name, num(v), "finite and > 0".into());
+            }
         }
-        pos("damage_window_s", o.damage_window_s)?;
-        count("azimuth_bins", o.azimuth_bins, 3600)?;
+        if !(0.0..1.0).contains(&o.weibull_s_min) {
+            bad("weibull_s_min", num(o.weibull_s_min), "in [0, 1)".into());
+        }
         if !(0.0..1.0).contains(&o.azimuth_min_radius_fraction) {
-            bail!("analysis.azimuth_min_radius_fraction = {}: must be in [0, 1)", o.azimuth_min_radius_fraction);
+            bad("azimuth_min_radius_fraction", num(o.azimuth_min_radius_fraction), "in [0, 1)".into());
         }
         if !(0.0..std::f64::consts::PI).contains(&o.azimuth_peak_min_angle_rad) {
-            bail!("analysis.azimuth_peak_min_angle_rad = {}: must be in [0, pi)", o.azimuth_peak_min_angle_rad);
+            bad("azimuth_peak_min_angle_rad", num(o.azimuth_peak_min_angle_rad), "in [0, pi)".into());
         }
-        count("polar_bins", o.polar_bins, 3600)?;
-        count("damage_map_r_bins", o.damage_map_r_bins, 10_000)?;
-        count("damage_map_h_bins", o.damage_map_h_bins, 10_000)?;
-        pos("front_window_s", o.front_window_s)?;
-        if !(o.contact_zone_height_fraction.is_finite() && (0.0..=1.0).contains(&o.contact_zone_height_fraction)) {
-            bail!("analysis.contact_zone_height_fraction = {}: must be in [0, 1]", o.contact_zone_height_fraction);
+        if !(0.0..=1.0).contains(&o.contact_zone_height_fraction) {
+            bad("contact_zone_height_fraction", num(o.contact_zone_height_fraction), "in [0, 1]".into());
         }
-        Ok(())
+        out
+    }
+
+    /// The windows of a run of `duration_s` that would ask for more than [`MAX_TABLE_ROWS`] rows
+    /// of a table (g(θ) and the polar orientation: two scopes × windows × bins; the damage front:
+    /// one row a window). Windows or bins out of their own range are left to [`Self::problems`].
+    pub fn window_problems(&self, duration_s: f64) -> Vec<SceneError> {
+        let o = self;
+        let mut out = Vec::new();
+        let bins = o.azimuth_bins.max(o.polar_bins) as u64;
+        for (name, window_s, rows_per_window) in
+            [("damage_window_s", o.damage_window_s, 2 * bins), ("front_window_s", o.front_window_s, 1)]
+        {
+            if !(window_s.is_finite() && window_s > 0.0) || rows_per_window == 0 {
+                continue;
+            }
+            let max_windows = MAX_TABLE_ROWS / rows_per_window;
+            if window_count(duration_s, window_s, max_windows).is_none() {
+                let per = if rows_per_window > 1 {
+                    format!("2 scopes × max(azimuth_bins, polar_bins) = {rows_per_window} table rows a window")
+                } else {
+                    "one table row a window".to_string()
+                };
+                out.push(SceneError::new(
+                    format!("analysis.{name}"),
+                    fmt_number(window_s),
+                    format!(
+                        "at least {} s for a run of {} s ({per}, at most {MAX_TABLE_ROWS} table rows)",
+                        fmt_number(duration_s / max_windows as f64),
+                        fmt_number(duration_s)
+                    ),
+                ));
+            }
+        }
+        out
+    }
+
+    /// Checks every field; the error lists every problem, each naming the field, its value and
+    /// the allowed range.
+    pub fn validate(&self) -> Result<()> {
+        let problems = self.problems();
+        if problems.is_empty() {
+            return Ok(());
+        }
+        let list: Vec<String> = problems.iter().map(ToString::to_string).collect();
+        bail!("{}", list.join("; "))
     }
 
     /// The options as JSON, stored in the tables' metadata.
@@ -522,5 +599,51 @@ mod tests {
         masses.sort_by(f64::total_cmp);
         // Masses are small integers, exact in f64 through the tracker's subtraction.
         assert_eq!(masses, [3.0, 4.0]);
+    }
+}
+
+#[cfg(test)]
+mod option_tests {
+    use super::*;
+
+    /// Every bad option is reported, not just the first, each with its field, value and range.
+    #[test]
+    fn every_bad_option_is_listed() {
+        let o = AnalysisOptions { azimuth_bins: 0, polar_bins: 0, front_window_s: -1.0, ..Default::default() };
+        let p = o.problems();
+        let fields: Vec<&str> = p.iter().map(|e| e.field.as_str()).collect();
+        assert_eq!(fields, ["analysis.azimuth_bins", "analysis.polar_bins", "analysis.front_window_s"], "{p:?}");
+        assert_eq!((p[0].value.as_str(), p[0].allowed.as_str()), ("0", "in 1..=3600"));
+        assert_eq!((p[2].value.as_str(), p[2].allowed.as_str()), ("-1", "finite and > 0"));
+        let e = o.validate().unwrap_err().to_string();
+        assert!(e.contains("azimuth_bins") && e.contains("polar_bins") && e.contains("front_window_s"), "{e}");
+        assert!(AnalysisOptions::default().validate().is_ok());
+    }
+
+    /// The damage map's cells are bounded together, not only each axis.
+    #[test]
+    fn the_damage_map_is_bounded_in_cells() {
+        let o = AnalysisOptions { damage_map_r_bins: 10_000, damage_map_h_bins: 10_000, ..Default::default() };
+        let p = o.problems();
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert_eq!((p[0].field.as_str(), p[0].value.as_str()), ("analysis.damage_map_h_bins", "10000"));
+        assert!(p[0].allowed.contains("at most 100 with damage_map_r_bins = 10000"), "{p:?}");
+    }
+
+    /// Windows are counted without overflow, and bounded against the run's duration.
+    #[test]
+    fn windows_are_counted_and_bounded() {
+        assert_eq!(window_count(1.0, 0.25, 100), Some(4));
+        assert_eq!(window_count(1.0, 0.25, 3), None);
+        assert_eq!(window_count(0.0, 2e-6, 100), Some(1));
+        assert_eq!(window_count(1e-6, 1e-300, u64::MAX), None);
+        // The defaults over the longest default run, 400 µs.
+        assert!(AnalysisOptions::default().window_problems(400e-6).is_empty());
+        let o = AnalysisOptions { damage_window_s: 1e-300, front_window_s: 1e-11, ..Default::default() };
+        let p = o.window_problems(1e-6);
+        assert_eq!(p.len(), 1, "{p:?}");
+        assert_eq!((p[0].field.as_str(), p[0].value.as_str()), ("analysis.damage_window_s", "1e-300"));
+        // 2 scopes × 36 bins = 72 rows a window: at most 13 888 windows of 1 µs.
+        assert!(p[0].allowed.contains("at least 7.2") && p[0].allowed.contains("1000000 table rows"), "{p:?}");
     }
 }
