@@ -14,7 +14,7 @@ use clap::{Parser, Subcommand};
     about = "Bonded-particle DEM of brittle sphere impact on static and vibrating targets"
 )]
 struct Cli {
-    /// Worker threads (default: all cores). Results do not depend on it.
+    /// Worker threads, 1 … max(4 × cores, 64) (default: all cores). Results do not depend on it.
     #[arg(long, global = true)]
     threads: Option<usize>,
     #[command(subcommand)]
@@ -30,8 +30,8 @@ struct RecorderFlags {
     /// Do not write tables/*.parquet.
     #[arg(long)]
     no_parquet: bool,
-    /// Do not write run.rrd.
-    #[arg(long)]
+    /// Do not write run.rrd (contradicts --spawn and --connect, which stream the same view).
+    #[arg(long, conflicts_with_all = ["spawn", "connect"])]
     no_rerun: bool,
     /// Do not run the analysis stages (fragments, mass distribution, damage, energy, summary).
     #[arg(long)]
@@ -109,6 +109,10 @@ enum Command {
         /// refused; the recording's own folder is always refused).
         #[arg(long)]
         force: bool,
+        /// Run every stage (tables, run.rrd, analysis), not only those the recorded scene's
+        /// output.recorders chose; the --no-* flags still leave one out.
+        #[arg(long)]
+        all_stages: bool,
         #[command(flatten)]
         recorders: RecorderFlags,
     },
@@ -266,11 +270,15 @@ enum Command {
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Some(n) = cli.threads
-        && let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global()
-    {
-        eprintln!("error: --threads {n}: {e}");
-        return ExitCode::FAILURE;
+    if let Some(n) = cli.threads {
+        if let Err(e) = check_threads(n) {
+            eprintln!("error: {e}");
+            return ExitCode::FAILURE;
+        }
+        if let Err(e) = rayon::ThreadPoolBuilder::new().num_threads(n).build_global() {
+            eprintln!("error: --threads {n}: {e}");
+            return ExitCode::FAILURE;
+        }
     }
     // Every command that steps a simulation does so on an engine-pool worker (engine::pool).
     sonofrag::engine::pool::on_worker(|| run_command(cli.command))
@@ -316,9 +324,9 @@ fn run_command(command: Command) -> ExitCode {
                 sonofrag::run::RunOptions { progress: !quiet, interrupt: Some(interrupt), ..Default::default() };
             finish_run(sonofrag::run::resume(&dir, &options))
         }
-        Command::Replay { recording, out, partial, force, recorders } => {
+        Command::Replay { recording, out, partial, force, all_stages, recorders } => {
             let selection = recorders.apply(sonofrag::run::OutputSelection::default());
-            match sonofrag::run::replay(&recording, &out, &selection, partial, force) {
+            match sonofrag::run::replay(&recording, &out, &selection, all_stages, partial, force) {
                 Ok(r) => {
                     println!(
                         "{}: {} messages replayed (run end: {})",
@@ -329,6 +337,11 @@ fn run_command(command: Command) -> ExitCode {
                     print!("outputs:\n{}", sonofrag::run::open_hints(&r.files));
                     for f in &r.stage_faults {
                         eprintln!("error: stage {f}");
+                    }
+                    if r.stage_faults.iter().any(|f| f.starts_with("analysis-")) {
+                        eprintln!(
+                            "hint: the recording lacks what the analysis needs; --no-analysis replays without it"
+                        );
                     }
                     if r.stage_faults.is_empty() { ExitCode::SUCCESS } else { ExitCode::FAILURE }
                 }
@@ -589,9 +602,6 @@ fn run_command(command: Command) -> ExitCode {
     }
 }
 
-/// SIGINT/SIGTERM: the first one asks the run to stop after the current step (recorders close
-/// their files, `RunEnd` says `interrupted`); a second one exits at once (the MCAP `.tmp` then
-/// holds the run up to its last complete chunk; see README "Recovering a killed run").
 /// Aggregates a sweep's finished runs and prints one line per point; false on error.
 fn print_aggregate(plan: &sonofrag::sweep::Plan, out: &std::path::Path) -> bool {
     match sonofrag::sweep::aggregate::aggregate(plan, out) {
@@ -651,9 +661,31 @@ fn finish_run(result: Result<sonofrag::run::RunSummary, sonofrag::run::RunError>
     }
 }
 
+/// `--threads N`: 1 … max(4 × cores, 64). More threads than that only slow a run down (thread
+/// start-up and the per-thread buffers grow with N; 1 024 threads took 29 s for `check` on 2 cores).
+fn check_threads(n: usize) -> Result<(), String> {
+    let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+    let max = (4 * cores).max(64);
+    if (1..=max).contains(&n) {
+        Ok(())
+    } else {
+        Err(format!(
+            "--threads {n}: must be 1 … {max} (at most 4 per core, or 64, whichever is more; this machine has \
+             {cores} cores)"
+        ))
+    }
+}
+
+/// SIGINT/SIGTERM: the first one asks the run to stop after the current step (recorders close
+/// their files, `RunEnd` says `interrupted`); a second one exits at once (the MCAP `.tmp` then
+/// holds the run up to its last complete chunk; see README "Interrupting a run"), its status
+/// `failed` with the files as they are.
 fn install_interrupt_handler(flag: Arc<AtomicBool>) {
     let result = ctrlc::set_handler(move || {
         if flag.swap(true, Ordering::SeqCst) {
+            // Exit now, but leave every run folder's status saying which files are complete.
+            sonofrag::run::abandon_running("stopped at once by a second interrupt (Ctrl-C/SIGTERM)");
+            eprintln!("\ninterrupt: stopped at once; run.status.json lists the files that were not closed");
             std::process::exit(130);
         }
         eprintln!("\ninterrupt: stopping after this step and closing the recordings (again to quit at once)");

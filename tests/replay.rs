@@ -80,5 +80,7 @@ fn replay_of_a_missing_or_damaged_file_is_a_clear_error() {
         .unwrap();
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("run.mcap") && err.contains("--partial"), "{err}");
+    // Not an MCAP file at all: --partial would not help, and nothing is written.
+    assert!(err.contains("run.mcap is not an MCAP file") && !err.contains("--partial"), "{err}");
+    assert!(!dir.join("o").exists());
 }

@@ -242,10 +242,15 @@ impl Stage for McapRecorder {
 /// Rewrites the readable prefix of a damaged or unfinished recording (a `.tmp` left by a killed
 /// run) into a complete MCAP file at `out`, through a fresh [`McapRecorder`] (so the `run`
 /// metadata and the scene attachment are rewritten from the `RunStart` message). The result has
-/// no `/run_end` message. Returns the number of messages saved.
+/// no `/run_end` message. Returns the number of messages saved. A file with no readable message
+/// (not MCAP, or killed before its first chunk) is an error, and nothing is written.
 pub fn recover(damaged: &Path, out: &Path) -> Result<u64, RecordError> {
     let buf = std::fs::read(damaged)?;
-    let messages = super::replay::read_prefix(&buf);
+    let (messages, error) = super::replay::read_available(&buf);
+    if messages.is_empty() {
+        let why = error.map(|e| format!(": {e}")).unwrap_or_default();
+        return Err(RecordError::Format(format!("{}: no message to recover{why}", damaged.display())));
+    }
     let mut rec = McapRecorder::create(out, McapOptions::default())?;
     for msg in &messages {
         rec.write(msg)?;

@@ -11,7 +11,7 @@ use ::mcap::records::{ChunkHeader, Record};
 
 use super::RecordError;
 use super::mcap::{decode, kind_of_topic};
-use crate::bus::{Message, Publisher, Report, Stage};
+use crate::bus::{Message, Publisher, Report, RunStart, Stage};
 
 /// Every message of a complete recording, in file (= publish) order.
 pub fn read_messages(path: &Path) -> Result<Vec<Message>, RecordError> {
@@ -65,6 +65,46 @@ fn chunk_records<'a>(header: &ChunkHeader, data: &'a [u8]) -> Result<Cow<'a, [u8
     Ok(out)
 }
 
+/// Why `buf` is no MCAP recording at all (empty, foreign, or cut inside its magic or header
+/// record), whatever its end: a cut-short file with a whole header is a killed run's, and
+/// `partial` reads it. `None` when it starts as an MCAP file does.
+fn not_mcap(buf: &[u8]) -> Option<String> {
+    let magic = ::mcap::MAGIC;
+    if buf.is_empty() {
+        return Some("is empty (0 bytes): not an MCAP file".into());
+    }
+    if !buf.starts_with(magic) {
+        if magic.starts_with(buf) {
+            return Some(format!("ends after {} bytes, inside the MCAP magic: it holds no recording", buf.len()));
+        }
+        return Some(format!(
+            "is not an MCAP file (it does not start with the MCAP magic bytes {})",
+            magic.iter().map(|b| format!("{b:02X}")).collect::<Vec<_>>().join(" ")
+        ));
+    }
+    // The header record (opcode 0x01, u64 length, content) follows the magic; a file cut inside
+    // it holds no schema, channel or message.
+    let rest = &buf[magic.len()..];
+    let whole_header = match rest.split_first() {
+        // Another opcode: a damaged MCAP file, for the record reader to describe.
+        Some((&opcode, _)) if opcode != 0x01 => true,
+        Some((_, len)) if len.len() >= 8 => {
+            let content = u64::from_le_bytes(len[..8].try_into().expect("8 bytes"));
+            (len.len() - 8) as u64 >= content
+        }
+        _ => false,
+    };
+    (!whole_header).then(|| format!("ends after {} bytes, inside the MCAP header: it holds no recording", buf.len()))
+}
+
+/// Why `buf` is not a whole MCAP file at its end (no closing magic: a killed run's `.tmp`, a
+/// copy in progress, a full disk), `None` when it ends as one does.
+fn cut_short(buf: &[u8]) -> Option<String> {
+    let magic = ::mcap::MAGIC;
+    (buf.len() < 2 * magic.len() || !buf.ends_with(magic))
+        .then(|| format!("ends at byte {} without the MCAP footer and closing magic: it was cut short", buf.len()))
+}
+
 /// Calls `f(topic, data)` for every message of a recording in file order, chunks included.
 /// Built on mcap's `LinearReader`, whose record lengths are bounded by the buffer, rather than
 /// its `MessageStream`, which reads the records inside a chunk without that bound (see
@@ -74,6 +114,9 @@ fn for_each_message(
     partial: bool,
     mut f: impl FnMut(&str, &[u8]) -> Result<bool, RecordError>,
 ) -> Result<(), RecordError> {
+    if let Some(why) = not_mcap(buf).or_else(|| if partial { None } else { cut_short(buf) }) {
+        return Err(RecordError::Format(format!("the recording {why}")));
+    }
     let mut topics: HashMap<u16, String> = HashMap::new();
     // `f` returns false to stop early.
     let mut visit = |record: Record, topics: &mut HashMap<u16, String>| -> Result<bool, RecordError> {
@@ -130,13 +173,10 @@ fn read_available_with(buf: &[u8], partial: bool) -> (Vec<Message>, Option<Recor
             Ok(true)
         })
     });
+    // A file read without its closing magic was cut short: say so, with what was read.
+    let cut = if partial { cut_short(buf) } else { None };
     match result {
-        // A file read without its closing magic was cut short: say so, with what was read.
-        Ok(Ok(())) if partial && (buf.len() < 2 * ::mcap::MAGIC.len() || !buf.ends_with(::mcap::MAGIC)) => {
-            let e = format!("the recording ends at byte {} without the MCAP footer: it was cut short", buf.len());
-            (out, Some(RecordError::Format(e)))
-        }
-        Ok(Ok(())) => (out, None),
+        Ok(Ok(())) => (out, cut.map(|why| RecordError::Format(format!("the recording {why}")))),
         Ok(Err(e)) | Err(e) => (out, Some(e)),
     }
 }
@@ -155,28 +195,67 @@ pub fn read_available(buf: &[u8]) -> (Vec<Message>, Option<RecordError>) {
     }
 }
 
-/// The `RunStart` of a recording (its first message), if it has one; reads no further.
-pub fn read_run_start(path: &Path) -> Result<Option<crate::bus::RunStart>, RecordError> {
-    let buf = std::fs::read(path)?;
-    let mut start = None;
-    guarded("MCAP", || {
-        for_each_message(&buf, true, |topic, data| {
-            if kind_of_topic(topic) == Some(crate::bus::MessageKind::RunStart) {
-                if let Message::RunStart(s) = decode(topic, data)? {
-                    start = Some((*s).clone());
-                }
-                return Ok(false);
-            }
-            Ok(true)
-        })
-    })??;
-    Ok(start)
-}
-
 /// The messages of the readable prefix of a possibly truncated recording: everything up to the
 /// first record that cannot be read ([`read_available`] without the reason).
 pub fn read_prefix(buf: &[u8]) -> Vec<Message> {
     read_available(buf).0
+}
+
+/// What [`check`] found in a recording.
+#[derive(Clone, Debug, Default)]
+pub struct Contents {
+    /// The messages a replay feeds (with `partial`: those of the readable prefix).
+    pub messages: u64,
+    /// The first `RunStart` (the scene the run was made with), if any.
+    pub run_start: Option<RunStart>,
+    /// The last `RunEnd.reason`; `None` when the recording has none (a killed run).
+    pub end_reason: Option<String>,
+}
+
+/// Reads a recording through before a replay writes anything, decoding every message and
+/// keeping none, so that a file a replay would fail on is refused while the output folder is
+/// still untouched (its outputs would block the retry the error suggests). Refused, each with an
+/// error that names the file and says what helps: a file that is not MCAP (empty, foreign, cut
+/// inside its header); without `partial`, one cut short or damaged (`--partial` reads what
+/// precedes the end or the damage); with `partial`, one with no readable message.
+pub fn check(path: &Path, partial: bool) -> Result<Contents, RecordError> {
+    let shown = path.display();
+    let buf = std::fs::read(path).map_err(|e| RecordError::Format(format!("{shown}: {e}")))?;
+    if let Some(why) = not_mcap(&buf) {
+        return Err(RecordError::Format(format!("{shown} {why}")));
+    }
+    let mut contents = Contents::default();
+    let read = guarded("MCAP", || {
+        for_each_message(&buf, partial, |topic, data| {
+            if kind_of_topic(topic).is_some() {
+                match decode(topic, data)? {
+                    Message::RunStart(s) if contents.run_start.is_none() => contents.run_start = Some((*s).clone()),
+                    Message::RunEnd(e) => contents.end_reason = Some(e.reason.clone()),
+                    _ => {}
+                }
+                contents.messages += 1;
+            }
+            Ok(true)
+        })
+    })
+    .and_then(|r| r);
+    match read {
+        Err(e) if !partial => {
+            let help = if cut_short(&buf).is_some() {
+                "the run.mcap.tmp of a killed run? add --partial to replay its readable prefix"
+            } else {
+                "add --partial to replay the messages before the damage"
+            };
+            Err(RecordError::Format(format!("{shown}: {e} ({help})")))
+        }
+        _ if contents.messages == 0 => {
+            let why = read.err().map(|e| format!(" ({e})")).unwrap_or_default();
+            Err(RecordError::Format(format!(
+                "{shown}: no message of this program could be read{why}: nothing to replay"
+            )))
+        }
+        _ => Ok(contents),
+    }
 }
 
 /// Feeds a recording to `stages` through a fresh [`Publisher`], exactly as the live run did,

@@ -207,11 +207,16 @@ fn rerun_stage(path: &Path, viewer: &Viewer) -> Result<Box<dyn Stage>, RunError>
 
 #[cfg(not(feature = "rerun"))]
 fn rerun_stage(_path: &Path, _viewer: &Viewer) -> Result<Box<dyn Stage>, RunError> {
-    Err(RunError::Config(
+    Err(no_rerun_support())
+}
+
+#[cfg(not(feature = "rerun"))]
+fn no_rerun_support() -> RunError {
+    RunError::Config(
         "output.recorders: \"rerun\" asks for run.rrd, but this build has no Rerun support (built without the \
          `rerun` cargo feature); pass --no-rerun or drop it from output.recorders"
             .into(),
-    ))
+    )
 }
 
 /// Options of a run that are not physics.
@@ -237,17 +242,40 @@ pub const STATUS_FILE: &str = "run.status.json";
 
 /// The names a run or a replay writes in its output folder (and their `.tmp` while writing):
 /// what [`claim_out_dir`] looks for, and what `force` removes. Nothing else is ever removed.
-const OUTPUT_NAMES: [&str; 9] = [
+const OUTPUT_NAMES: [&str; 7] = [
     STATUS_FILE,
     "summary.json",
     "run.mcap",
     "run.rrd",
     "final_particles.csv",
-    "tables",
     checkpoint::FILE,
-    checkpoint::JOURNAL_DIR,
     "run.mcap.resume.tmp",
 ];
+
+/// The files a run writes in `dir`, each with its `.tmp` (whether they exist or not): the
+/// [`OUTPUT_NAMES`], the tables in `tables/` and the private journal in `checkpoint/`. The two
+/// folders are the user's too: only these files in them are ours.
+fn output_paths(dir: &Path) -> Vec<PathBuf> {
+    let tables = tables_dir(dir);
+    let journal = dir.join(checkpoint::JOURNAL_DIR).join("journal.mcap");
+    let finals = OUTPUT_NAMES
+        .iter()
+        .map(|n| dir.join(n))
+        .chain(crate::record::parquet::TABLES.iter().map(|t| tables.join(format!("{}.parquet", t.name))))
+        .chain(crate::analysis::tables::TABLES.iter().map(|t| tables.join(format!("{}.parquet", t.name))))
+        .chain([journal.clone(), PathBuf::from(format!("{}.resume.tmp", journal.display()))]);
+    finals.flat_map(|p| [crate::record::temporary_path(&p), p]).collect()
+}
+
+/// The output folders inside a run folder, removed by `force` once they hold nothing else.
+fn output_subdirs(dir: &Path) -> [PathBuf; 2] {
+    [tables_dir(dir), dir.join(checkpoint::JOURNAL_DIR)]
+}
+
+/// The outputs of a run that are in `dir` now.
+fn existing_outputs(dir: &Path) -> Vec<PathBuf> {
+    output_paths(dir).into_iter().filter(|p| p.symlink_metadata().is_ok()).collect()
+}
 
 /// The state of a run, in `run.status.json`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -351,6 +379,62 @@ impl RunStatus {
         }
     }
 
+    /// The same run, stopped by `error` before it could end normally (a failed start, an error
+    /// while writing, a second interrupt that exits at once): the files that are in `dir` now,
+    /// complete or not, so that the status matches the folder.
+    fn stopped(&self, dir: &Path, error: &str) -> Self {
+        let mut files = Vec::new();
+        let mut incomplete = Vec::new();
+        for p in existing_outputs(dir) {
+            let rel = p.strip_prefix(dir).unwrap_or(&p).to_path_buf();
+            let name = rel.to_string_lossy().into_owned();
+            if name == STATUS_FILE || name.ends_with(".json.tmp") {
+                continue;
+            }
+            if name.ends_with(".mcap.tmp") {
+                incomplete.push(format!(
+                    "{name}: not closed; `sonofrag replay --partial {name} --out NEW` recovers its readable prefix"
+                ));
+            } else if name.ends_with(".resume.tmp") {
+                incomplete.push(format!("{name}: the recording up to the checkpoint; `sonofrag resume` reads it"));
+            } else if name.ends_with(".tmp") {
+                incomplete.push(format!("{name}: not closed (not readable; a replay or a resume writes it again)"));
+            } else {
+                files.push(rel);
+            }
+        }
+        let resume = if checkpoint::path(dir).is_file() {
+            format!("; `sonofrag resume {}` continues it from its checkpoint", dir.display())
+        } else {
+            String::new()
+        };
+        Self {
+            state: RunState::Failed,
+            updated_unix_s: unix_s(),
+            error: Some(format!("{error}{resume}")),
+            incomplete,
+            files,
+            ..self.clone()
+        }
+    }
+
+    /// The process of this run if it is alive and is not this one: another process writing the
+    /// folder would corrupt it. A killed run's pid may have been reused, so the process must run
+    /// `sonofrag` and be older than this status.
+    fn live_process(&self) -> Option<u32> {
+        if self.state != RunState::Running || self.pid == std::process::id() {
+            return None;
+        }
+        let cmdline = std::fs::read(format!("/proc/{}/cmdline", self.pid)).ok()?;
+        if !String::from_utf8_lossy(&cmdline).contains("sonofrag") {
+            return None;
+        }
+        match process_start_unix_s(self.pid) {
+            Some(t) if t > self.started_unix_s + 2.0 => None,
+            _ => Some(self.pid),
+        }
+    }
+
     /// Reads `dir/run.status.json`.
     pub fn read(dir: &Path) -> Option<Self> {
         serde_json::from_str(&std::fs::read_to_string(dir.join(STATUS_FILE)).ok()?).ok()
@@ -361,33 +445,140 @@ impl RunStatus {
     }
 }
 
-/// Makes `dir` ready for a run's or a replay's outputs: refuses a folder that holds outputs of an
-/// earlier run (any of [`OUTPUT_NAMES`], or its `.tmp`) unless `force`, which removes exactly
-/// those. Other files in the folder are left alone either way.
+/// When process `pid` started, seconds since the Unix epoch (Linux: `/proc`; clock ticks are
+/// USER_HZ = 100 there). `None` where it cannot be told.
+fn process_start_unix_s(pid: u32) -> Option<f64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // The command name (field 2) may hold spaces; the fields after it are plain numbers.
+    let after_name = &stat[stat.rfind(')')? + 1..];
+    let ticks: f64 = after_name.split_whitespace().nth(19)?.parse().ok()?;
+    let boot: f64 = std::fs::read_to_string("/proc/stat")
+        .ok()?
+        .lines()
+        .find_map(|l| l.strip_prefix("btime "))?
+        .trim()
+        .parse()
+        .ok()?;
+    Some(boot + ticks / 100.0)
+}
+
+/// Run folders whose status this process wrote as `running` and has not ended yet. A status is
+/// only written while this lock is held, so a second interrupt ([`abandon_running`]) and the
+/// run's own end never write one folder's status at once.
+static RUNNING: std::sync::Mutex<Vec<(PathBuf, RunStatus)>> = std::sync::Mutex::new(Vec::new());
+
+fn running_runs() -> std::sync::MutexGuard<'static, Vec<(PathBuf, RunStatus)>> {
+    RUNNING.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
+}
+
+/// Writes the `running` status of a run starting in `dir`.
+fn begin_status(dir: &Path, status: &RunStatus) -> Result<(), RunError> {
+    let mut running = running_runs();
+    status
+        .write(dir)
+        .map_err(|e| RunError::Config(format!("--out {}: cannot write {STATUS_FILE}: {e}", dir.display())))?;
+    running.retain(|(d, _)| d != dir);
+    running.push((dir.to_path_buf(), status.clone()));
+    Ok(())
+}
+
+/// Replaces the `running` status of `dir` by `end(status)`; nothing when this process has no
+/// running status there (never started, already ended or abandoned).
+fn end_status(dir: &Path, end: impl FnOnce(&RunStatus) -> RunStatus) {
+    let mut running = running_runs();
+    let Some(k) = running.iter().position(|(d, _)| d == dir) else { return };
+    let (_, status) = running.remove(k);
+    if let Err(e) = end(&status).write(dir) {
+        eprintln!("warning: {}: {e}", dir.join(STATUS_FILE).display());
+    }
+}
+
+/// An error after a run's status said `running` ends it as `failed`, with the error, so that
+/// the folder does not look like a killed run (or, to `resume` and `--force`, a live one).
+fn settle_status<T>(dir: Option<&Path>, result: Result<T, RunError>) -> Result<T, RunError> {
+    if let (Some(dir), Err(e)) = (dir, &result) {
+        end_status(dir, |s| s.stopped(dir, &e.to_string()));
+    }
+    result
+}
+
+/// For a process about to exit at once (a second SIGINT/SIGTERM): the status of every run still
+/// running here becomes `failed` with `why` and the files as they are (the caller exits right
+/// after); those runs are forgotten, so their own end writes no status after this.
+pub fn abandon_running(why: &str) {
+    let mut running = running_runs();
+    for (dir, status) in running.drain(..) {
+        // The stages may still be closing files: look again until two looks agree.
+        let mut written: Option<RunStatus> = None;
+        for _ in 0..5 {
+            let mut now = status.stopped(&dir, why);
+            now.incomplete.push("any other *.tmp: still being written when the process exited".into());
+            if written.as_ref().is_some_and(|w| w.files == now.files && w.incomplete == now.incomplete) {
+                break;
+            }
+            if let Err(e) = now.write(&dir) {
+                eprintln!("warning: {}: {e}", dir.join(STATUS_FILE).display());
+                break;
+            }
+            written = Some(now);
+        }
+    }
+}
+
+/// Makes `dir` ready for a run's or a replay's outputs: refuses a path that cannot be a folder,
+/// a folder whose run is alive (even with `force`: two writers corrupt it), and a folder that
+/// holds outputs of an earlier run ([`output_paths`]) unless `force`, which removes exactly those
+/// (and `tables/`, `checkpoint/` if nothing else is left in them). Other files are left alone.
 pub fn claim_out_dir(dir: &Path, force: bool) -> Result<(), RunError> {
-    let found: Vec<PathBuf> = OUTPUT_NAMES
-        .iter()
-        .flat_map(|n| [dir.join(n), crate::record::temporary_path(&dir.join(n))])
-        .filter(|p| p.symlink_metadata().is_ok())
-        .collect();
+    let shown = dir.display();
+    let status = RunStatus::read(dir);
+    if let Some(pid) = status.as_ref().and_then(RunStatus::live_process) {
+        return Err(RunError::Config(format!(
+            "--out {shown}: its run is still running (process {pid}); a second run would corrupt its files, so \
+             even --force does not replace it: stop it first (Ctrl-C leaves a checkpoint for `sonofrag resume \
+             {shown}`), or choose another folder"
+        )));
+    }
+    let found = existing_outputs(dir);
     if found.is_empty() {
-        return Ok(std::fs::create_dir_all(dir)?);
+        return create_out_dir(dir);
     }
     if !force {
-        let what = match RunStatus::read(dir).map(|s| s.state) {
-            Some(RunState::Finished) => "a finished run".to_string(),
-            Some(RunState::Interrupted) => "an interrupted run".to_string(),
-            Some(RunState::Failed) => "a failed run".to_string(),
-            Some(RunState::Running) => "a run that is still running or was killed (its .tmp files may hold data: \
-                                       `sonofrag replay --partial`)"
-                .to_string(),
+        let what = match &status {
+            Some(s) => match s.state {
+                RunState::Finished => "a finished run".to_string(),
+                RunState::Interrupted => "an interrupted run".to_string(),
+                RunState::Failed => {
+                    format!("a failed run ({})", s.error.as_deref().unwrap_or("no error recorded"))
+                }
+                RunState::Running => "a run that is still running or was killed (its .tmp files may hold data: \
+                                      `sonofrag replay --partial`)"
+                    .to_string(),
+            },
             None => "the outputs of an earlier run".to_string(),
         };
-        let names: Vec<String> = found.iter().map(|p| p.display().to_string()).collect();
+        // An unfinished run with a checkpoint is usually meant to be continued, not replaced.
+        let resume =
+            if status.as_ref().is_some_and(|s| s.state != RunState::Finished) && checkpoint::path(dir).is_file() {
+                format!("`sonofrag resume {shown}` continues it from its checkpoint; or ")
+            } else {
+                String::new()
+            };
+        // The files of tables/ and checkpoint/ as one entry each: the list stays readable.
+        let mut names: Vec<String> = Vec::new();
+        for p in &found {
+            let sub = output_subdirs(dir).into_iter().find(|d| p.starts_with(d));
+            let name = match sub {
+                Some(d) => format!("{}/ ({} files)", d.display(), found.iter().filter(|q| q.starts_with(&d)).count()),
+                None => p.display().to_string(),
+            };
+            if !names.contains(&name) {
+                names.push(name);
+            }
+        }
         return Err(RunError::Config(format!(
-            "--out {}: the folder holds {what} ({}); nothing a run wrote is overwritten: choose another folder, \
-             or pass --force to replace those outputs",
-            dir.display(),
+            "--out {shown}: the folder holds {what} ({}); nothing a run wrote is overwritten: {resume}choose \
+             another folder, or pass --force to replace those outputs",
             names.join(", ")
         )));
     }
@@ -395,7 +586,33 @@ pub fn claim_out_dir(dir: &Path, force: bool) -> Result<(), RunError> {
         let r = if p.is_dir() { std::fs::remove_dir_all(&p) } else { std::fs::remove_file(&p) };
         r.map_err(|e| RunError::Config(format!("--force: could not remove {}: {e}", p.display())))?;
     }
-    Ok(())
+    for d in output_subdirs(dir) {
+        // Fails, as meant, while the folder holds files that are not ours.
+        let _ = std::fs::remove_dir(d);
+    }
+    create_out_dir(dir)
+}
+
+/// Creates the output folder `dir`, or says why `--out` cannot be one.
+fn create_out_dir(dir: &Path) -> Result<(), RunError> {
+    let shown = dir.display();
+    if dir.exists() && !dir.is_dir() {
+        return Err(RunError::Config(format!(
+            "--out {shown}: is a file, expected a folder (or a path that does not exist)"
+        )));
+    }
+    std::fs::create_dir_all(dir).map_err(|e| {
+        // Name the part of the path that is in the way, if one is a file.
+        let file = dir.ancestors().skip(1).find(|a| !a.as_os_str().is_empty() && a.exists() && !a.is_dir());
+        RunError::Config(match file {
+            Some(f) => format!(
+                "--out {shown}: {} is a file, so no folder can be made under it (expected a folder, or a path that \
+                 does not exist)",
+                f.display()
+            ),
+            None => format!("--out {shown}: cannot create the folder: {e}"),
+        })
+    })
 }
 
 #[derive(Debug)]
@@ -452,30 +669,92 @@ pub fn run(scene: &Scene, options: &RunOptions) -> Result<RunSummary, RunError> 
     let dt = physics.time_step_s;
     let tap = tap_of(scene, dt);
     let run_start = run_start(scene, options, dt, specimen_hash)?;
-    let mut status = None;
-    let mut journal = None;
-    let stages = match &options.out_dir {
-        Some(dir) => {
-            let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(scene));
-            claim_out_dir(dir, options.force)?;
-            // The marker goes first, so that a run killed at any later point says so.
-            let s = RunStatus::running(scene, &selection);
-            s.write(dir)?;
-            status = Some(s);
-            let mut stages = stages(&selection, dir)?;
-            if scene.output.checkpoint_interval_s > 0.0 {
-                let (j, private) = journal_stage(&selection, dir, &mut stages)?;
-                journal = Some(JournalInfo { path: j, private, stages: checkpoint::Stages::of(&selection) });
+    let dir = options.out_dir.as_deref();
+    let selection = options.outputs.clone().unwrap_or_else(|| OutputSelection::from_scene(scene));
+    if let Some(dir) = dir {
+        // Whatever can fail before the first step is checked before anything is written.
+        check_selection(&selection)?;
+        claim_out_dir(dir, options.force)?;
+        // The marker goes first, so that a run killed at any later point says so.
+        begin_status(dir, &RunStatus::running(scene, &selection))?;
+    }
+    let started = || {
+        let mut journal = None;
+        let stages = match dir {
+            Some(dir) => {
+                let mut stages = stages(&selection, dir)?;
+                if scene.output.checkpoint_interval_s > 0.0 {
+                    let (j, private) = journal_stage(&selection, dir, &mut stages)?;
+                    journal = Some(JournalInfo { path: j, private, stages: checkpoint::Stages::of(&selection) });
+                }
+                stages
             }
-            stages
-        }
-        None => Vec::new(),
+            None => Vec::new(),
+        };
+        let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
+        let energies_start = sim.energies();
+        tap.start(&mut publisher, run_start, &mut sim);
+        let resume_from = LoopState { broken: 0, last_break_s: None, energies_start, wall_before_s: 0.0 };
+        drive(scene, options, sim, publisher, tap, journal, resume_from, critical_time_step_s, wall)
     };
-    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
-    let energies_start = sim.energies();
-    tap.start(&mut publisher, run_start, &mut sim);
-    let resume_from = LoopState { broken: 0, last_break_s: None, energies_start, wall_before_s: 0.0 };
-    drive(scene, options, sim, publisher, tap, status, journal, resume_from, critical_time_step_s, wall)
+    settle_status(dir, started())
+}
+
+/// What can be checked of a selection before a run or a replay writes anything, so that a
+/// failed start leaves no folder behind that looks like a killed run.
+fn check_selection(selection: &OutputSelection) -> Result<(), RunError> {
+    if selection.rerun {
+        rerun_viewer_available(&selection.viewer)?;
+    }
+    Ok(())
+}
+
+/// `--spawn` starts `rerun` from PATH unless a viewer already listens on its port (what
+/// `rerun::spawn` does): fail here, before any file exists, if neither holds.
+#[cfg(feature = "rerun")]
+fn rerun_viewer_available(viewer: &Viewer) -> Result<(), RunError> {
+    if *viewer != Viewer::Spawn {
+        return Ok(());
+    }
+    let opts = rerun::SpawnOptions::default();
+    let addr = opts.connect_addr();
+    if std::net::TcpStream::connect_timeout(&addr, std::time::Duration::from_secs(1)).is_ok() {
+        return Ok(());
+    }
+    let exe = opts.executable_path();
+    if executable_on_path(&exe) {
+        return Ok(());
+    }
+    Err(RunError::Config(format!(
+        "--spawn: no Rerun viewer to start: `{exe}` is not on PATH ({}) and nothing listens at {addr}; install it \
+         (pip install rerun-sdk==0.36.3), or start a viewer and pass --connect, or leave out --spawn",
+        std::env::var("PATH").unwrap_or_default()
+    )))
+}
+
+#[cfg(not(feature = "rerun"))]
+fn rerun_viewer_available(_viewer: &Viewer) -> Result<(), RunError> {
+    Err(no_rerun_support())
+}
+
+/// Whether `exe` names an executable file, as a path or found in PATH.
+#[cfg(feature = "rerun")]
+fn executable_on_path(exe: &str) -> bool {
+    let runnable = |p: &Path| {
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            p.metadata().is_ok_and(|m| m.is_file() && m.permissions().mode() & 0o111 != 0)
+        }
+        #[cfg(not(unix))]
+        {
+            p.is_file()
+        }
+    };
+    if exe.contains(std::path::MAIN_SEPARATOR) {
+        return runnable(Path::new(exe));
+    }
+    std::env::var_os("PATH").is_some_and(|path| std::env::split_paths(&path).any(|d| runnable(&d.join(exe))))
 }
 
 /// Where a checkpointed run keeps its messages: `run.mcap` when it records one, else a private
@@ -558,19 +837,13 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<RunSummary, RunError> 
         return Err(fail("the run has finished; there is nothing to resume".into()));
     }
     // Two processes writing one folder would corrupt it: refuse while the run's process lives.
-    if old_status.state == RunState::Running && old_status.pid != std::process::id() {
-        let cmdline = std::fs::read(format!("/proc/{}/cmdline", old_status.pid)).unwrap_or_default();
-        if String::from_utf8_lossy(&cmdline).contains("sonofrag") {
-            return Err(fail(format!(
-                "its process {} is still running; stop it first (Ctrl-C leaves a checkpoint)",
-                old_status.pid
-            )));
-        }
+    if let Some(pid) = old_status.live_process() {
+        return Err(fail(format!("its process {pid} is still running; stop it first (Ctrl-C leaves a checkpoint)")));
     }
     let ckpt = checkpoint::read(dir).map_err(|e| fail(e.to_string()))?.ok_or_else(|| {
         fail(format!(
             "no {} (the run stopped before its first checkpoint, or ran with output.checkpoint_interval_s = 0): \
-             start it again with `sonofrag impact SCENE --out {} --force`",
+             start it again with `sonofrag impact --scene SCENE --out {} --force`",
             checkpoint::FILE,
             dir.display()
         ))
@@ -615,31 +888,33 @@ pub fn resume(dir: &Path, options: &RunOptions) -> Result<RunSummary, RunError> 
     prefix.truncate(needed);
 
     let selection = h.stages.selection();
-    let status = RunStatus::running(&scene, &selection);
-    status.write(dir)?;
-    let mut stages = stages(&selection, dir)?;
-    if h.journal_is_private {
-        journal_stage(&selection, dir, &mut stages)?;
-    }
-    let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
-    for m in prefix {
-        publisher.publish(m);
-    }
-    // Once the new recording holds the prefix, the old copy can go.
-    publisher.sync().map_err(|e| fail(format!("a stage failed while the recording was fed again: {e}")))?;
-    std::fs::remove_file(&aside)?;
-    let tap = tap_of(&scene, physics.time_step_s);
-    let journal =
-        Some(JournalInfo { path: h.journal.clone(), private: h.journal_is_private, stages: h.stages.clone() });
-    let state = LoopState {
-        broken: h.broken_beams as usize,
-        last_break_s: h.last_break_s,
-        energies_start: h.energies_start,
-        wall_before_s: h.wall_time_s,
-    };
+    begin_status(dir, &RunStatus::running(&scene, &selection))?;
     let options =
         RunOptions { out_dir: Some(dir.to_path_buf()), scene_toml: h.run_start_scene_toml.clone(), ..options.clone() };
-    drive(&scene, &options, sim, publisher, tap, Some(status), journal, state, critical_time_step_s, wall)
+    let resumed = || {
+        let mut stages = stages(&selection, dir)?;
+        if h.journal_is_private {
+            journal_stage(&selection, dir, &mut stages)?;
+        }
+        let mut publisher = Publisher::new(stages, DEFAULT_CAPACITY)?;
+        for m in prefix {
+            publisher.publish(m);
+        }
+        // Once the new recording holds the prefix, the old copy can go.
+        publisher.sync().map_err(|e| fail(format!("a stage failed while the recording was fed again: {e}")))?;
+        std::fs::remove_file(&aside)?;
+        let tap = tap_of(&scene, physics.time_step_s);
+        let journal =
+            Some(JournalInfo { path: h.journal.clone(), private: h.journal_is_private, stages: h.stages.clone() });
+        let state = LoopState {
+            broken: h.broken_beams as usize,
+            last_break_s: h.last_break_s,
+            energies_start: h.energies_start,
+            wall_before_s: h.wall_time_s,
+        };
+        drive(&scene, &options, sim, publisher, tap, journal, state, critical_time_step_s, wall)
+    };
+    settle_status(Some(dir), resumed())
 }
 
 /// The step loop and the end of a run, shared by [`run`] and [`resume`].
@@ -650,7 +925,6 @@ fn drive(
     mut sim: Simulation,
     mut publisher: Publisher,
     tap: SimulationTap,
-    status: Option<RunStatus>,
     journal: Option<JournalInfo>,
     state: LoopState,
     critical_time_step_s: f64,
@@ -660,11 +934,9 @@ fn drive(
     let cadence = scene.output.cadence(dt);
     // Ends the status marker, if any (a failure to write it is reported, not fatal to the run's
     // own result, which is already on disk).
-    let end_status = |state: RunState, steps: u64, reason: &str, error: Option<String>, files: &[PathBuf]| {
-        if let (Some(s), Some(dir)) = (&status, &options.out_dir)
-            && let Err(e) = s.ended(state, steps, reason, error, files, dir).write(dir)
-        {
-            eprintln!("warning: {}: {e}", dir.join(STATUS_FILE).display());
+    let finish_status = |state: RunState, steps: u64, reason: &str, error: Option<String>, files: &[PathBuf]| {
+        if let Some(dir) = &options.out_dir {
+            end_status(dir, |s| s.ended(state, steps, reason, error, files, dir));
         }
     };
     let LoopState { mut broken, mut last_break_s, energies_start, wall_before_s } = state;
@@ -724,7 +996,7 @@ fn drive(
             for f in report.faults() {
                 eprintln!("warning: stage {f}");
             }
-            end_status(RunState::Failed, sim.step, "non_finite", Some(e.to_string()), &[]);
+            finish_status(RunState::Failed, sim.step, "non_finite", Some(e.to_string()), &[]);
             return Err(RunError::NonFinite(e));
         }
         let n = tap.after_step(&mut publisher, &mut sim);
@@ -759,12 +1031,13 @@ fn drive(
     let loop_wall_s = loop_start.elapsed().as_secs_f64();
     tap.last(&mut publisher, &mut sim);
     let run_end = publisher.run_end(reason.name(), sim.step, sim.time_s, broken as u64);
-    let messages = run_end.messages.clone();
     let backpressure_wait_s = run_end.backpressure_wait_s;
     publisher.publish(Message::RunEnd(Arc::new(run_end)));
     let drain = Instant::now();
     let report = publisher.finish();
     let stage_drain_s = drain.elapsed().as_secs_f64();
+    // Every message published, `RunEnd` itself included (its own counts stop before it).
+    let messages = report.published.iter().map(|(k, n)| (k.name().to_string(), *n)).collect();
     let private_journal = journal.as_ref().filter(|j| j.private).and_then(|j| j.path.parent().map(Path::to_path_buf));
     let mut files: Vec<PathBuf> = report
         .stages
@@ -833,7 +1106,7 @@ fn drive(
         }
         let error =
             (!summary.stage_faults.is_empty()).then(|| format!("stage faults: {}", summary.stage_faults.join("; ")));
-        end_status(state, sim.step, reason.name(), error, &summary.files);
+        finish_status(state, sim.step, reason.name(), error, &summary.files);
     }
     Ok(summary)
 }
@@ -876,25 +1149,17 @@ pub struct ReplaySummary {
 }
 
 /// Feeds the recording `recording` into the stages of `selection` writing into `out_dir` (its
-/// MCAP recorder excepted: a replay never rewrites its input). With `partial`, the recording is
-/// the `.tmp` of a killed run: its readable prefix is first rewritten into `out_dir/run.mcap`
-/// (`record::mcap::recover`), and that file is replayed.
-/// The analysis options of the scene a recording was made with (its `RunStart`), so that a replay
-/// analyses it as the live run did; the defaults when the recording has no scene text.
-fn recorded_analysis_options(recording: &Path) -> Result<crate::analysis::AnalysisOptions, RunError> {
-    // A file that cannot be read is reported by the replay itself, with its hints.
-    let Some(start) = crate::record::replay::read_run_start(recording).ok().flatten() else {
-        return Ok(crate::analysis::AnalysisOptions::default());
-    };
-    let scene: Scene = toml::from_str(&start.scene_toml)
-        .map_err(|e| RunError::Config(format!("{}: the recorded scene does not parse: {e}", recording.display())))?;
-    Ok(scene.analysis)
-}
-
+/// MCAP recorder excepted: a replay never rewrites its input), limited to those the recorded
+/// scene's `output.recorders` chose unless `all_stages`, with the analysis options recorded in
+/// that scene, so that a replay reproduces the live run's outputs. With `partial`, the recording
+/// is the `.tmp` of a killed run: its readable prefix is first rewritten into `out_dir/run.mcap`
+/// (`record::mcap::recover`), and that file is replayed. The recording is read through first
+/// (`record::replay::check`): one the replay would fail on is refused before anything is written.
 pub fn replay(
     recording: &Path,
     out_dir: &Path,
     selection: &OutputSelection,
+    all_stages: bool,
     partial: bool,
     force: bool,
 ) -> Result<ReplaySummary, RunError> {
@@ -907,6 +1172,9 @@ pub fn replay(
             out_dir.display()
         )));
     }
+    let contents = crate::record::replay::check(recording, partial).map_err(|e| RunError::Config(e.to_string()))?;
+    let selection = replay_selection(recording, &contents, selection, all_stages)?;
+    check_selection(&selection)?;
     claim_out_dir(out_dir, force)?;
     let (source, recovered) = if partial {
         let fixed = mcap_path(out_dir);
@@ -922,10 +1190,6 @@ pub fn replay(
     } else {
         (recording.to_path_buf(), None)
     };
-    let mut selection = OutputSelection { mcap: false, ..selection.clone() };
-    if selection.analysis.is_some() {
-        selection.analysis = Some(recorded_analysis_options(&source)?);
-    }
     let stages = stages(&selection, out_dir)?;
     let report = crate::record::replay::replay(&source, stages, DEFAULT_CAPACITY).map_err(|(e, report)| {
         for f in report.faults() {
@@ -934,10 +1198,6 @@ pub fn replay(
         let hint = if partial { "" } else { " (a killed run's .tmp file: add --partial)" };
         RunError::Config(format!("{}: {e}{hint}", recording.display()))
     })?;
-    let end_reason = crate::record::replay::read_messages(&source)?.into_iter().rev().find_map(|m| match m {
-        Message::RunEnd(e) => Some(e.reason.clone()),
-        _ => None,
-    });
     let mut files: Vec<PathBuf> =
         report.stages.iter().filter_map(|s| s.output.as_ref().ok()).flat_map(|o| o.files.iter().cloned()).collect();
     files.extend(recovered.iter().cloned());
@@ -946,8 +1206,43 @@ pub fn replay(
         files,
         recovered,
         stage_faults: report.faults(),
-        end_reason,
+        end_reason: contents.end_reason,
     })
+}
+
+/// The stages of a replay: the user's `selection` (the flags), within those the recorded
+/// scene's `output.recorders` chose unless `all_stages` (a viewer asked for keeps the Rerun
+/// stage), with the scene's analysis options; the defaults when the recording has no scene.
+fn replay_selection(
+    recording: &Path,
+    contents: &crate::record::replay::Contents,
+    selection: &OutputSelection,
+    all_stages: bool,
+) -> Result<OutputSelection, RunError> {
+    let mut selection = OutputSelection { mcap: false, ..selection.clone() };
+    let Some(start) = &contents.run_start else { return Ok(selection) };
+    let scene: Scene = toml::from_str(&start.scene_toml)
+        .map_err(|e| RunError::Config(format!("{}: the recorded scene does not parse: {e}", recording.display())))?;
+    let recorded = OutputSelection::from_scene(&scene);
+    if !all_stages {
+        selection.parquet &= recorded.parquet;
+        selection.rerun &= recorded.rerun || selection.viewer != Viewer::None;
+        if recorded.analysis.is_none() {
+            selection.analysis = None;
+        }
+    }
+    if selection.analysis.is_some() {
+        selection.analysis = Some(scene.analysis);
+    }
+    if !(selection.parquet || selection.rerun || selection.analysis.is_some()) {
+        return Err(RunError::Config(format!(
+            "{}: nothing to replay into: the recorded scene's output.recorders = {} and the --no-* flags leave no \
+             stage (tables, run.rrd, analysis); --all-stages runs every one",
+            recording.display(),
+            serde_json::to_string(&scene.output.recorders).unwrap_or_default()
+        )));
+    }
+    Ok(selection)
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
@@ -1017,4 +1312,71 @@ fn write_final_state(path: &Path, sim: &Simulation) -> std::io::Result<()> {
     w.flush()?;
     drop(w);
     std::fs::rename(tmp, path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TINY_SCENE: &str = r#"
+name = "tiny"
+seed = 1
+
+[particles]
+impact_velocity_m_per_s = 10.0
+gap_m = 1e-6
+
+[particles.lattice_ball]
+diameter_m = 3e-3
+spacing_m = 0.5e-3
+
+[target]
+kind = "static"
+
+[integrator]
+scheme = "gear6"
+time_step_s = 3e-9
+
+[end]
+time_s = 3e-8
+"#;
+
+    /// An error after `running` was written (here: analysis options the stages refuse) ends the
+    /// status `failed` with the error and the files left; the retry is told so, and `--force`
+    /// clears the folder.
+    #[test]
+    fn an_error_after_the_status_was_written_ends_it_failed() {
+        let dir = std::env::temp_dir().join(format!("sonofrag-run-failed-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let scene = Scene::from_toml(TINY_SCENE, "tiny").unwrap();
+        let mut selection = OutputSelection::from_scene(&scene);
+        selection.rerun = false;
+        selection.analysis.as_mut().unwrap().touching_gap_m = -1.0;
+        let options = RunOptions { out_dir: Some(dir.clone()), outputs: Some(selection), ..Default::default() };
+        let err = run(&scene, &options).unwrap_err().to_string();
+        assert!(err.contains("touching_gap_m"), "{err}");
+        let status = RunStatus::read(&dir).unwrap();
+        assert_eq!(status.state, RunState::Failed);
+        assert!(status.error.as_deref().unwrap().contains("touching_gap_m"), "{status:?}");
+        assert!(status.incomplete.iter().any(|l| l.starts_with("run.mcap.tmp")), "{status:?}");
+        assert!(running_runs().iter().all(|(d, _)| d != &dir));
+        let refusal = claim_out_dir(&dir, false).unwrap_err().to_string();
+        assert!(refusal.contains("a failed run (") && refusal.contains("touching_gap_m"), "{refusal}");
+        assert!(refusal.contains("--force"), "{refusal}");
+        claim_out_dir(&dir, true).unwrap();
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "--force left files of the run");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// A status of this process, or of a process that is gone, is not a live run.
+    #[test]
+    fn only_another_live_sonofrag_process_counts_as_live() {
+        let scene = Scene::from_toml(TINY_SCENE, "tiny").unwrap();
+        let mut s = RunStatus::running(&scene, &OutputSelection::none());
+        assert_eq!(s.live_process(), None, "this process");
+        s.pid = u32::MAX;
+        assert_eq!(s.live_process(), None, "no such process");
+        s.pid = 1;
+        assert_eq!(s.live_process(), None, "init is not sonofrag");
+    }
 }
