@@ -134,4 +134,36 @@ fn sigkill_leaves_a_readable_prefix_that_replay_recovers() {
     let back = replay::read_messages(&fixed.join("run.mcap")).unwrap();
     assert_eq!(back.len(), prefix.len());
     assert!(fixed.join("tables").join("frames.parquet").exists());
+    // With no RunEnd, the summary row says what the prefix holds: its breaks and its last step.
+    let breaks = prefix.iter().filter(|m| matches!(m, Message::BeamFailed(_))).count() as u64;
+    let last_step = prefix
+        .iter()
+        .filter_map(|m| match m {
+            Message::Frame(f) => Some(f.step),
+            Message::BeamFailed(b) => Some(b.step),
+            Message::EnergySample(e) => Some(e.step),
+            Message::TargetState(t) => Some(t.step),
+            _ => None,
+        })
+        .max()
+        .unwrap();
+    let summary = summary_row(&fixed.join("tables").join("summary.parquet"));
+    assert_eq!(summary.0, "missing_run_end");
+    assert_eq!(summary.1, last_step);
+    assert_eq!(summary.2, breaks);
+}
+
+/// `end_reason`, `steps` and `broken_beams` of a summary table's one row.
+fn summary_row(path: &std::path::Path) -> (String, u64, u64) {
+    use arrow::array::{AsArray, RecordBatch};
+    use arrow::datatypes::UInt64Type;
+    let reader =
+        parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap())
+            .unwrap()
+            .build()
+            .unwrap();
+    let batch: RecordBatch = reader.map(Result::unwrap).next().unwrap();
+    let u64_of = |name: &str| batch.column_by_name(name).unwrap().as_primitive::<UInt64Type>().value(0);
+    let reason = batch.column_by_name("end_reason").unwrap().as_string::<i32>().value(0).to_string();
+    (reason, u64_of("steps"), u64_of("broken_beams"))
 }

@@ -328,6 +328,10 @@ pub struct ParquetRecorder {
     particles: u64,
     beams: u64,
     frame_count: u64,
+    /// What a recording without a `RunEnd` (a killed run's prefix) says of its end: the breaks
+    /// and the last step and time of any message seen.
+    break_count: u64,
+    last_step: Option<(u64, f64)>,
 }
 
 impl ParquetRecorder {
@@ -346,7 +350,16 @@ impl ParquetRecorder {
             particles: 0,
             beams: 0,
             frame_count: 0,
+            break_count: 0,
+            last_step: None,
         })
+    }
+
+    /// The latest step a message carried (messages arrive in step order; `max` keeps it safe).
+    fn saw_step(&mut self, step: u64, time_s: f64) {
+        if self.last_step.is_none_or(|(s, _)| step >= s) {
+            self.last_step = Some((step, time_s));
+        }
     }
 
     fn write(&mut self, msg: &Message) -> Result<(), RecordError> {
@@ -360,6 +373,7 @@ impl ParquetRecorder {
             }
             Message::Frame(f) => {
                 self.frame_count += 1;
+                self.saw_step(f.step, f.time_s);
                 let n = f.particle_count();
                 let f64col =
                     |g: &dyn Fn(usize) -> f64| -> ArrayRef { Arc::new(Float64Array::from_iter_values((0..n).map(g))) };
@@ -385,6 +399,8 @@ impl ParquetRecorder {
                 self.frames.push_columns(cols)?;
             }
             Message::BeamFailed(b) => {
+                self.break_count += 1;
+                self.saw_step(b.step, b.time_s);
                 let mode = serde_json::to_value(b.mode)?;
                 self.breaks.push(&[
                     C::U64(b.step),
@@ -406,6 +422,7 @@ impl ParquetRecorder {
             }
             Message::EnergySample(s) => {
                 let e = &s.energies;
+                self.saw_step(s.step, e.time_s);
                 self.energies.push(&[
                     C::U64(s.step),
                     C::F64(e.time_s),
@@ -425,6 +442,7 @@ impl ParquetRecorder {
                 ])?;
             }
             Message::TargetState(t) => {
+                self.saw_step(t.step, t.time_s);
                 self.target.push(&[
                     C::U64(t.step),
                     C::F64(t.time_s),
@@ -442,6 +460,7 @@ impl ParquetRecorder {
         use Cell as C;
         let rs = self.run_start.take();
         let re = self.run_end.take();
+        let last_step = self.last_step;
         let seeds = match &rs {
             Some(r) => serde_json::to_string(&r.seeds)?,
             None => "{}".into(),
@@ -460,9 +479,9 @@ impl ParquetRecorder {
             C::U64(self.beams),
             C::U64(frames),
             C::Str(Some(re.as_ref().map_or("missing_run_end", |r| r.reason.as_str()))),
-            C::U64(re.as_ref().map_or(0, |r| r.step)),
-            C::F64(re.as_ref().map_or(f64::NAN, |r| r.final_time_s)),
-            C::U64(re.as_ref().map_or(0, |r| r.broken_beams)),
+            C::U64(re.as_ref().map_or(last_step.map_or(0, |(s, _)| s), |r| r.step)),
+            C::F64(re.as_ref().map_or(last_step.map_or(f64::NAN, |(_, t)| t), |r| r.final_time_s)),
+            C::U64(re.as_ref().map_or(self.break_count, |r| r.broken_beams)),
             C::F64(re.as_ref().map_or(f64::NAN, |r| r.backpressure_wait_s)),
         ])?;
         Ok(vec![
