@@ -224,7 +224,8 @@ enum Command {
         /// Height of the bottom cap (contact zone) above the lowest point [m].
         #[arg(long, default_value_t = sonofrag::modes::DEFAULT_CAP_HEIGHT_M, allow_negative_numbers = true)]
         cap_height_m: f64,
-        /// Overrides the scene's material.beam_shear_prefactor (6 or 3).
+        /// Overrides the scene's material.beam_shear_prefactor: 6 only (with any other prefactor the
+        /// linearised beam law is not symmetric and has no real eigenmodes; docs/decisions.md).
         #[arg(long)]
         shear_prefactor: Option<f64>,
         /// Relative tolerance of the eigensolver.
@@ -236,6 +237,9 @@ enum Command {
         /// ν of the packed specimen.
         #[arg(long, requires = "measured_youngs_modulus_pa")]
         measured_poisson_ratio: Option<f64>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
     },
     /// Run the paper's calibration checks (tension, wave speed, contact time) on specimens.
     Calibrate {
@@ -532,6 +536,7 @@ fn run_command(command: Command) -> ExitCode {
             tolerance,
             measured_youngs_modulus_pa,
             measured_poisson_ratio,
+            quiet,
         } => {
             let options = sonofrag::modes::ModesOptions {
                 scene,
@@ -542,6 +547,7 @@ fn run_command(command: Command) -> ExitCode {
                 tolerance,
                 measured_elastic: measured_youngs_modulus_pa.zip(measured_poisson_ratio),
                 command_line: std::env::args().collect(),
+                progress: !quiet,
                 ..sonofrag::modes::ModesOptions::new(specimen)
             };
             match sonofrag::modes::run(&options) {

@@ -203,7 +203,7 @@ pub fn time_steps(dt_min_s: f64, factor: f64, critical_s: f64) -> Vec<f64> {
 }
 
 fn check_speed_error(o: &SpeedErrorOptions) -> Result<()> {
-    let bad = |field: &str, value: f64, allowed: &str| BenchError(format!("{field} = {value}: allowed {allowed}"));
+    let bad = |field: &str, value: f64, allowed: &str| BenchError(format!("{field} = {value:e}: allowed {allowed}"));
     if !(o.duration_s > 0.0 && o.duration_s.is_finite()) {
         return Err(bad("--duration-s", o.duration_s, "a positive number of seconds"));
     }
@@ -219,14 +219,32 @@ fn check_speed_error(o: &SpeedErrorOptions) -> Result<()> {
     if o.schemes.is_empty() {
         return Err(BenchError("--schemes: empty; allowed gear6, verlet".into()));
     }
+    if let Some((k, &s)) = o.schemes.iter().enumerate().find(|(k, s)| o.schemes[..*k].contains(s)) {
+        return Err(BenchError(format!(
+            "--schemes: {} given twice (entry {}); allowed each of gear6, verlet once",
+            scheme_name(s),
+            k + 1
+        )));
+    }
     Ok(())
 }
 
-/// Runs the speed-against-error case; the reference is the run at the smallest time step (Gear-6
-/// first on a tie), and every row's errors are taken against it.
-pub fn speed_error(scene: &Scene, o: &SpeedErrorOptions) -> Result<Vec<SpeedErrorRow>> {
+/// Most steps of one bench run: 10⁷, about 8 hours of the default scene at 3 ms per step, so
+/// that no option turns a bench into an endless, silent run.
+pub const MAX_STEPS: u64 = 10_000_000;
+
+/// Most time steps per integrator in one speed-against-error sweep (each is one run).
+pub const MAX_TIME_STEPS_PER_SCHEME: usize = 50;
+
+/// Fewest steps of a run at the largest time step: a shorter --duration-s than two critical time
+/// steps measures no dynamics (one step would be rounded up from any duration).
+pub const MIN_STEPS_PER_RUN: u64 = 2;
+
+/// The runs of the speed-against-error case, (integrator, time step, steps), with every bound
+/// checked before any of them starts.
+pub fn speed_error_plan(scene: &Scene, o: &SpeedErrorOptions) -> Result<Vec<(Scheme, f64, u64)>> {
     check_speed_error(o)?;
-    let mut runs = Vec::new();
+    let mut plan = Vec::new();
     for &scheme in &o.schemes {
         let mut s = scene.clone();
         s.integrator.scheme = scheme;
@@ -238,19 +256,65 @@ pub fn speed_error(scene: &Scene, o: &SpeedErrorOptions) -> Result<Vec<SpeedErro
                 scheme_name(scheme)
             )));
         }
-        for dt in time_steps(o.dt_min_s, o.dt_factor, critical) {
-            s.integrator.time_step_s = dt;
-            let steps = (o.duration_s / dt).round().max(1.0) as u64;
-            let m = run_steps(built(&s)?, steps, 0)?;
-            eprintln!(
-                "  {:<6} dt = {:6.3} ns: {steps} steps in {:.1} s, {} beams broken",
-                scheme_name(scheme),
-                dt * 1e9,
-                m.wall_s,
-                m.broken_beams
-            );
-            runs.push((scheme, dt, m));
+        // dt_min·factor^k < critical for k < K, plus the critical step itself.
+        let count = ((critical / o.dt_min_s).ln() / o.dt_factor.ln()).ceil().max(0.0) + 1.0;
+        if count > MAX_TIME_STEPS_PER_SCHEME as f64 {
+            let least = (critical / o.dt_min_s).powf(1.0 / (MAX_TIME_STEPS_PER_SCHEME - 1) as f64);
+            return Err(BenchError(format!(
+                "--dt-factor = {}: gives {count:.0} time steps from --dt-min-s = {:e} to the critical {critical:.3e} s of {}; \
+                 allowed at most {MAX_TIME_STEPS_PER_SCHEME} per integrator (each is a run): --dt-factor ≥ {least:.4}",
+                o.dt_factor,
+                o.dt_min_s,
+                scheme_name(scheme)
+            )));
         }
+        if o.duration_s < MIN_STEPS_PER_RUN as f64 * critical {
+            return Err(BenchError(format!(
+                "--duration-s = {:e}: allowed at least {MIN_STEPS_PER_RUN} steps of the largest time step, the critical \
+                 {critical:.3e} s of {}: ≥ {:.3e} s",
+                o.duration_s,
+                scheme_name(scheme),
+                MIN_STEPS_PER_RUN as f64 * critical
+            )));
+        }
+        for dt in time_steps(o.dt_min_s, o.dt_factor, critical) {
+            let steps = (o.duration_s / dt).round().max(1.0);
+            if steps > MAX_STEPS as f64 {
+                return Err(BenchError(format!(
+                    "--duration-s / --dt-min-s = {:e} / {:e} = {steps:.3e} steps: allowed at most {MAX_STEPS} steps per run",
+                    o.duration_s, o.dt_min_s
+                )));
+            }
+            plan.push((scheme, dt, steps as u64));
+        }
+    }
+    Ok(plan)
+}
+
+/// Runs the speed-against-error case; the reference is the run at the smallest time step (Gear-6
+/// first on a tie), and every row's errors are taken against it.
+pub fn speed_error(scene: &Scene, o: &SpeedErrorOptions) -> Result<Vec<SpeedErrorRow>> {
+    let plan = speed_error_plan(scene, o)?;
+    run_speed_error(scene, &plan)
+}
+
+fn run_speed_error(scene: &Scene, plan: &[(Scheme, f64, u64)]) -> Result<Vec<SpeedErrorRow>> {
+    let mut runs = Vec::new();
+    for (k, &(scheme, dt, steps)) in plan.iter().enumerate() {
+        let mut s = scene.clone();
+        s.integrator.scheme = scheme;
+        s.integrator.time_step_s = dt;
+        let m = run_steps(built(&s)?, steps, 0)?;
+        eprintln!(
+            "  [{}/{}] {:<6} dt = {:6.3} ns: {steps} steps in {:.1} s, {} beams broken",
+            k + 1,
+            plan.len(),
+            scheme_name(scheme),
+            dt * 1e9,
+            m.wall_s,
+            m.broken_beams
+        );
+        runs.push((scheme, dt, m));
     }
     let reference = runs
         .iter()
@@ -480,7 +544,9 @@ pub fn speed_error_svg(rows: &[SpeedErrorRow]) -> String {
 
 /// Runs the case and writes speed_error.csv and speed_error.svg into `out`; returns the table.
 pub fn speed_error_case(scene: &Scene, o: &SpeedErrorOptions, out: &Path) -> Result<String> {
-    let rows = speed_error(scene, o)?;
+    let plan = speed_error_plan(scene, o)?;
+    prepare_out(out)?;
+    let rows = run_speed_error(scene, &plan)?;
     write_file(out, "speed_error.csv", &speed_error_csv(&rows))?;
     write_file(out, "speed_error.svg", &speed_error_svg(&rows))?;
     Ok(speed_error_table(&rows, o.tolerance))
@@ -536,10 +602,12 @@ pub fn threads_case(scene: &Scene, thread_counts: &[usize], steps: u64, out: &Pa
             .map_err(|e| BenchError(format!("--threads {p}: {e}")))?;
         let m = pool.install(|| run_steps(built(scene)?, steps, 20))?;
         let ms = m.wall_s * 1e3 / steps as f64;
-        let cpu = m.cpu_s * 1e3 / steps as f64;
+        let cpu = cpu_ms_per_step(&m);
         let base = *t1.get_or_insert(ms);
         let _ = writeln!(csv, "{p},{},{},{steps},{ms:.4},{cpu:.4},{:.3}", m.particles, m.beams, base / ms);
-        let _ = writeln!(table, "{p:>7} {ms:>10.3} {cpu:>10.3} {:>8.2}   (load average {})", base / ms, load_average());
+        let cpu_text = if cpu.is_nan() { "< 10 ms".to_string() } else { format!("{cpu:.3}") };
+        let _ =
+            writeln!(table, "{p:>7} {ms:>10.3} {cpu_text:>10} {:>8.2}   (load average {})", base / ms, load_average());
         results.push((p, ms));
     }
     if let (Some(&(1, a)), Some(&(2, b))) = (results.first(), results.get(1)) {
@@ -577,12 +645,15 @@ pub fn split_case(scene: &Scene, steps: u64, warm_up: u64, out: &Path) -> Result
     let mut csv = String::from("phase,ms_per_step,share\n");
     let mut table = format!(
         "{} particles, {} beams, {} threads, {steps} steps after {warm_up}: {:.3} ms per step\n\
-         CPU time of all threads per step: {:.3} ms (load average {})\n",
+         CPU time of all threads per step: {} (load average {})\n",
         m.particles,
         m.beams,
         rayon::current_num_threads(),
         m.wall_s * 1e3 / steps as f64,
-        m.cpu_s * 1e3 / steps as f64,
+        match cpu_ms_per_step(&m) {
+            c if c.is_nan() => "below the 10 ms clock resolution over the whole loop (run more steps)".to_string(),
+            c => format!("{c:.3} ms"),
+        },
         load_average()
     );
     for (k, ms, share) in split_rows(&m) {
@@ -670,6 +741,7 @@ pub fn stream_case(scene: &Scene, out: &Path) -> Result<String> {
 // ------------------------------------------------------------------------------------------------
 // the command
 
+pub mod output;
 pub mod peer;
 
 /// The cases of `sonofrag bench`; each prints its table and writes its CSV into `--out`.
@@ -749,6 +821,11 @@ pub enum BenchCommand {
     },
 }
 
+/// `--out`, checked (or created) before the work: [`output::prepare_dir`].
+fn prepare_out(out: &Path) -> Result<()> {
+    output::prepare_dir("--out", out).map_err(BenchError)
+}
+
 fn load(path: &Path) -> Result<Scene> {
     Scene::load(path).map_err(|e| BenchError(format!("--scene {}: {e}", path.display())))
 }
@@ -765,7 +842,11 @@ pub fn parse_scheme(name: &str) -> Result<Scheme> {
 /// Runs one case; returns its printed table.
 pub fn command(case: &BenchCommand) -> Result<String> {
     let positive = |field: &str, v: u64| {
-        if v == 0 { Err(BenchError(format!("{field} = 0: allowed at least 1"))) } else { Ok(()) }
+        if (1..=MAX_STEPS).contains(&v) {
+            Ok(())
+        } else {
+            Err(BenchError(format!("{field} = {v}: allowed 1 to {MAX_STEPS} (10⁷ steps: hours of the default scene)")))
+        }
     };
     match case {
         BenchCommand::SpeedError { scene, duration_s, dt_min_s, dt_factor, tolerance, schemes, out } => {
@@ -783,6 +864,7 @@ pub fn command(case: &BenchCommand) -> Result<String> {
             if let Some(&bad) = sizes.iter().find(|&&n| !(8..=2_000_000).contains(&n)) {
                 return Err(BenchError(format!("--sizes: {bad}; allowed 8 to 2 000 000 particles")));
             }
+            prepare_out(out)?;
             size_case(sizes, *steps, out)
         }
         BenchCommand::Threads { scene, threads, steps, out } => {
@@ -790,16 +872,29 @@ pub fn command(case: &BenchCommand) -> Result<String> {
             if let Some(&bad) = threads.iter().find(|&&n| n == 0 || n > 1024) {
                 return Err(BenchError(format!("--threads: {bad}; allowed 1 to 1024")));
             }
-            threads_case(&load(scene)?, threads, *steps, out)
+            let scene = load(scene)?;
+            prepare_out(out)?;
+            threads_case(&scene, threads, *steps, out)
         }
         BenchCommand::Split { scene, steps, warm_up, out } => {
             positive("--steps", *steps)?;
-            split_case(&load(scene)?, *steps, *warm_up, out)
+            if *warm_up > MAX_STEPS {
+                return Err(BenchError(format!("--warm-up = {warm_up}: allowed 0 to {MAX_STEPS} steps")));
+            }
+            let scene = load(scene)?;
+            prepare_out(out)?;
+            split_case(&scene, *steps, *warm_up, out)
         }
-        BenchCommand::Stream { scene, out } => stream_case(&load(scene)?, out),
+        BenchCommand::Stream { scene, out } => {
+            let scene = load(scene)?;
+            prepare_out(out)?;
+            stream_case(&scene, out)
+        }
         BenchCommand::LammpsExport { scene, steps, out } => {
             positive("--steps", *steps)?;
-            peer::lammps_export(&load(scene)?, *steps, out)
+            let scene = load(scene)?;
+            prepare_out(out)?;
+            peer::lammps_export(&scene, *steps, out)
         }
     }
 }
@@ -814,6 +909,15 @@ pub fn process_cpu_s() -> f64 {
     // After the ")" the state is field 0, so utime (field 14 of the whole line) is 11, stime 12.
     (ticks(11) + ticks(12)) / 100.0
 }
+
+/// CPU ms per step of a run; NaN when the loop took less than one 10 ms tick of
+/// [`process_cpu_s`], which would otherwise read as a cost of 0.
+pub fn cpu_ms_per_step(m: &Measured) -> f64 {
+    if m.cpu_s.is_finite() && m.cpu_s >= CPU_CLOCK_TICK_S { m.cpu_s * 1e3 / m.steps as f64 } else { f64::NAN }
+}
+
+/// The resolution of [`process_cpu_s`] \[s].
+pub const CPU_CLOCK_TICK_S: f64 = 0.01;
 
 /// The 1-minute load average (Linux), stated with every timing; empty where unknown.
 pub fn load_average() -> String {

@@ -35,6 +35,16 @@ pub fn lammps_export(scene: &Scene, steps: u64, out: &Path) -> Result<String> {
     if n == 0 {
         return Err(BenchError("the scene has no particles".into()));
     }
+    // LAMMPS read_data refuses "0 bonds" with a Bonds section, and bpm/rotational needs a bond
+    // length: an export without beams would not run there.
+    if nb == 0 || physics.beams.is_none() {
+        return Err(BenchError(format!(
+            "--scene: {} has {}; the LAMMPS BPM export needs bonded particles (a specimen with beams and \
+             interactions.beams = true)",
+            scene.name,
+            if nb == 0 { "no beams".to_string() } else { format!("{nb} beams but interactions.beams = false") }
+        )));
+    }
     let density = p.mass[0] / (4.0 / 3.0 * std::f64::consts::PI * p.radius[0].powi(3));
     let (mut lo, mut hi) = ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]);
     for x in &p.pos {

@@ -195,7 +195,11 @@ fn mean_vz(sim: &Simulation, members: &[u32]) -> f64 {
 /// of the axis, binned by the height of their centre above the sample's lowest point in bins of
 /// `bin_height_m`; each station's height is its bin centre.
 pub fn axis_stations(sim: &Simulation, axis_radius_m: f64, bin_height_m: f64) -> Vec<(f64, Vec<u32>)> {
-    let p = &sim.particles;
+    stations_of(&sim.particles, axis_radius_m, bin_height_m)
+}
+
+/// [`axis_stations`] of particles at rest.
+fn stations_of(p: &crate::engine::state::Particles, axis_radius_m: f64, bin_height_m: f64) -> Vec<(f64, Vec<u32>)> {
     let n = p.len() as f64;
     let (cx, cy) = (p.pos.iter().map(|x| x.x).sum::<f64>() / n, p.pos.iter().map(|x| x.y).sum::<f64>() / n);
     let bottom = (0..p.len()).map(|i| p.pos[i].z - p.radius[i]).fold(f64::INFINITY, f64::min);
@@ -211,6 +215,33 @@ pub fn axis_stations(sim: &Simulation, axis_radius_m: f64, bin_height_m: f64) ->
         bins[k].push(i as u32);
     }
     bins.into_iter().enumerate().map(|(k, m)| ((k as f64 + 0.5) * bin_height_m, m)).collect()
+}
+
+/// The stations that can enter the wave-speed fit, known from the geometry before the run.
+#[derive(Clone, Copy, Debug)]
+pub struct FitBand {
+    /// Non-empty stations with their height in `heights_m`.
+    pub stations: usize,
+    pub heights_m: [f64; 2],
+    pub sample_height_m: f64,
+}
+
+/// The fit band of a sample: `fit_margin_m` from its bottom and its top (as [`run`] fits).
+pub fn fit_band(p: &crate::engine::state::Particles, o: &ImpactOptions) -> FitBand {
+    let sample_height_m = sample_height(p);
+    let heights_m = [o.fit_margin_m, sample_height_m - o.fit_margin_m];
+    let stations = stations_of(p, o.axis_radius_m, o.bin_height_m)
+        .iter()
+        .filter(|(h, m)| !m.is_empty() && *h >= heights_m[0] && *h <= heights_m[1])
+        .count();
+    FitBand { stations, heights_m, sample_height_m }
+}
+
+/// Lowest to highest sphere surface \[m].
+fn sample_height(p: &crate::engine::state::Particles) -> f64 {
+    let bottom = (0..p.len()).map(|i| p.pos[i].z - p.radius[i]).fold(f64::INFINITY, f64::min);
+    let top = (0..p.len()).map(|i| p.pos[i].z + p.radius[i]).fold(f64::NEG_INFINITY, f64::max);
+    top - bottom
 }
 
 /// Options of the impact run; SI units.
@@ -257,7 +288,7 @@ impl Default for ImpactOptions {
 impl ImpactOptions {
     pub fn validate(&self) -> Result<(), super::CalibrateError> {
         for (field, v) in [
-            ("impact.impact_velocity_m_per_s", self.impact_velocity_m_per_s),
+            ("--impact-velocity-m-per-s (impact.impact_velocity_m_per_s)", self.impact_velocity_m_per_s),
             ("impact.axis_radius_m", self.axis_radius_m),
             ("impact.bin_height_m", self.bin_height_m),
             ("impact.release_time_s", self.release_time_s),
@@ -275,7 +306,7 @@ impl ImpactOptions {
             ));
         }
         let named = std::iter::once((
-            "impact.threshold_fraction_of_impact_velocity",
+            "--wave-threshold-fraction (impact.threshold_fraction_of_impact_velocity)",
             self.threshold_fraction_of_impact_velocity,
         ))
         .chain(self.sensitivity_threshold_fractions.iter().map(|&f| ("impact.sensitivity_threshold_fractions", f)));
@@ -315,10 +346,7 @@ pub fn run(
     o.validate()?;
     let wall = std::time::Instant::now();
     let mut sim = Simulation::new(built.physics, built.particles, built.beams, built.loads);
-    let p = &sim.particles;
-    let bottom = (0..p.len()).map(|i| p.pos[i].z - p.radius[i]).fold(f64::INFINITY, f64::min);
-    let top = (0..p.len()).map(|i| p.pos[i].z + p.radius[i]).fold(f64::NEG_INFINITY, f64::max);
-    let sample_height_m = top - bottom;
+    let sample_height_m = sample_height(&sim.particles);
     let stations = axis_stations(&sim, o.axis_radius_m, o.bin_height_m);
     let v = o.impact_velocity_m_per_s;
     let mut fronts: Vec<FrontTracker> = std::iter::once(o.threshold_fraction_of_impact_velocity)

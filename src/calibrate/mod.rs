@@ -33,6 +33,17 @@ pub enum Check {
     Contact,
 }
 
+impl Check {
+    /// The name as `--only` takes it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Check::Tension => "tension",
+            Check::Wave => "wave",
+            Check::Contact => "contact",
+        }
+    }
+}
+
 #[derive(Debug)]
 pub enum CalibrateError {
     /// An option outside its range: the field, its value and what is allowed.
@@ -49,6 +60,13 @@ pub enum CalibrateError {
     Io {
         path: String,
         source: std::io::Error,
+    },
+    /// The output location cannot be written (checked before any run).
+    Output(String),
+    /// Some checks finished and some failed: the report holds both and was written to `out`.
+    ChecksFailed {
+        report: Box<CalibrationReport>,
+        out: Option<PathBuf>,
     },
 }
 
@@ -67,6 +85,19 @@ impl std::fmt::Display for CalibrateError {
             Self::NonFinite(e) => write!(f, "the run stopped: {e}"),
             Self::Measurement(m) => write!(f, "measurement failed: {m}"),
             Self::Io { path, source } => write!(f, "{path}: {source}"),
+            Self::Output(m) => f.write_str(m),
+            Self::ChecksFailed { report, out } => {
+                let names: Vec<&str> = report.failed.iter().map(|c| c.check.name()).collect();
+                writeln!(f, "the {} check{} failed:", names.join(" and "), if names.len() > 1 { "s" } else { "" })?;
+                for c in &report.failed {
+                    writeln!(f, "  {}: {}", c.check.name(), c.error)?;
+                }
+                write!(f, "the finished checks:\n{}", report.table())?;
+                match out {
+                    Some(p) => write!(f, "report with the finished checks and the errors in {}", p.display()),
+                    None => write!(f, "(no --out: nothing written)"),
+                }
+            }
         }
     }
 }
@@ -204,6 +235,8 @@ pub struct CalibrationReport {
     pub tension: Option<TensionReport>,
     pub wave: Option<WaveReport>,
     pub contact_time: Option<ContactReport>,
+    /// The checks that did not finish, with their errors (empty when all did).
+    pub failed: Vec<FailedCheck>,
     /// Wall time of each run \[s].
     pub wall_time_s: f64,
 }
@@ -264,86 +297,44 @@ fn required<'a>(dir: &'a Option<PathBuf>, flag: &str, check: &str) -> Result<&'a
         .ok_or_else(|| CalibrateError::invalid(flag, "(missing)", format!("a specimen folder for the {check} check")))
 }
 
-/// Runs the requested checks, writes the JSON report if asked, and returns it.
+/// A check that did not finish, with why; recorded in the report beside the finished ones.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct FailedCheck {
+    pub check: Check,
+    pub error: String,
+}
+
+/// Runs the requested checks, writes the JSON report if asked, and returns it. A check that fails
+/// does not lose the others: when at least one finished, the report (finished checks, and the
+/// failed ones with their errors in `failed`) is written and returned inside
+/// [`CalibrateError::ChecksFailed`].
 pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateError> {
+    // Everything that can be checked before a run is: options, the output file, the specimens.
     o.tension.validate()?;
     o.impact.validate()?;
+    if let Some(path) = &o.out {
+        crate::bench::output::check_file("--out", path).map_err(CalibrateError::Output)?;
+    }
     let wall = std::time::Instant::now();
     let base = base_scene(o.scene.as_deref())?;
     let wants = |c: Check| o.only.is_none_or(|only| only == c);
-    let mut tension = None;
-    if wants(Check::Tension) {
-        let dir = required(&o.bar_dir, "--bar", "tension")?;
-        let specimen = specimen_info(dir)?;
-        let built = crate::scene::build(&tension_scene(&base, dir)?).map_err(CalibrateError::Scene)?;
-        let volume = bounding_volume_m3(&built.particles);
-        let density = built.particles.total_mass() / volume;
-        let bar = crate::progress::step_bar(o.progress, 1, "");
-        let m = tension::run(built, &o.tension, &bar)?;
-        bar.finish_and_clear();
-        let transit = m.length_m / (m.youngs_modulus_pa.max(f64::MIN_POSITIVE) / density).sqrt();
-        tension = Some(TensionReport {
-            specimen,
-            options: o.tension.clone(),
-            youngs_modulus_pa: Verdict::new(m.youngs_modulus_pa, YOUNGS_MODULUS_PA),
-            poisson_ratio: Verdict::new(m.poisson_ratio, POISSON_RATIO),
-            failure_strain: Verdict::new(m.failure_strain, FAILURE_STRAIN),
-            strength_pa: Verdict::new(m.strength_pa, STRENGTH_PA),
-            bar_density_kg_per_m3: density,
-            axial_transit_time_s: transit,
-            loading_time_over_transit_time: m.failure_strain / o.tension.strain_rate_per_s / transit,
-            measurement: m,
-        });
-    }
+    let bar_dir = if wants(Check::Tension) { Some(required(&o.bar_dir, "--bar", "tension")?) } else { None };
+    let ball_dir = if wants(Check::Wave) || wants(Check::Contact) {
+        Some(required(&o.ball_dir, "--ball", if wants(Check::Wave) { "wave" } else { "contact" })?)
+    } else {
+        None
+    };
+    let mut failed = Vec::new();
+    let tension = bar_dir.and_then(|dir| keep(&mut failed, Check::Tension, tension_check(&base, dir, o)));
     let (mut wave, mut contact_time) = (None, None);
-    if wants(Check::Wave) || wants(Check::Contact) {
-        let check = if wants(Check::Wave) { "wave" } else { "contact" };
-        let dir = required(&o.ball_dir, "--ball", check)?;
-        let specimen = specimen_info(dir)?;
-        let scene = impact_scene(&base, dir, &o.impact)?;
-        let built = crate::scene::build(&scene).map_err(CalibrateError::Scene)?;
-        let p = &built.particles;
-        let (mass, radius) = (p.total_mass(), 0.5 * max_extent_m(p));
-        let nu = POISSON_RATIO.value;
-        let t = &scene.target;
-        let e_star =
-            1.0 / ((1.0 - nu * nu) / YOUNGS_MODULUS_PA.value + (1.0 - t.poisson_ratio.powi(2)) / t.youngs_modulus_pa);
-        let hertz = impact::hertz_contact_time_s(mass, radius, e_star, o.impact.impact_velocity_m_per_s);
-        let bar = crate::progress::step_bar(o.progress, 1, "");
-        let m = impact::run(built, &o.impact, wants(Check::Contact), &bar)?;
-        bar.finish_and_clear();
-        if wants(Check::Wave) {
-            let w = m.wave.clone().ok_or_else(|| {
-                CalibrateError::Measurement(format!(
-                    "fewer than three stations between {:.2e} m and {:.2e} m above the plate saw the front within {:e} s",
-                    o.impact.fit_margin_m,
-                    m.sample_height_m - o.impact.fit_margin_m,
-                    o.impact.max_time_s
-                ))
-            })?;
-            wave = Some(WaveReport {
-                specimen: specimen.clone(),
-                options: o.impact.clone(),
-                speed_m_per_s: Verdict::new(w.speed_m_per_s, WAVE_SPEED_M_PER_S),
-                measurement: w,
-                sensitivity: m.wave_sensitivity.clone(),
-            });
-        }
-        if wants(Check::Contact) {
-            let c = m.contact.ok_or_else(|| {
-                CalibrateError::Measurement(format!(
-                    "the ball never touched the plate within {:e} s",
-                    o.impact.max_time_s
-                ))
-            })?;
-            contact_time = Some(ContactReport {
-                specimen,
-                options: o.impact.clone(),
-                contact_time_s: Verdict::new(c.contact_time_s, CONTACT_TIME_S),
-                hertz_continuum_contact_time_s: hertz,
-                measurement: c,
-            });
-        }
+    if let Some(dir) = ball_dir {
+        let (w, c) = impact_checks(&base, dir, o, wants(Check::Wave), wants(Check::Contact));
+        wave = w.and_then(|w| keep(&mut failed, Check::Wave, w));
+        contact_time = c.and_then(|c| keep(&mut failed, Check::Contact, c));
+    }
+    if tension.is_none() && wave.is_none() && contact_time.is_none() && !failed.is_empty() {
+        // Nothing finished, so nothing is lost: the first error as it is.
+        return Err(failed.swap_remove(0).1);
     }
     let report = CalibrationReport {
         program: "sonofrag calibrate".into(),
@@ -361,17 +352,141 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
         tension,
         wave,
         contact_time,
+        failed: failed.iter().map(|(check, e)| FailedCheck { check: *check, error: e.to_string() }).collect(),
         wall_time_s: wall.elapsed().as_secs_f64(),
     };
     if let Some(path) = &o.out {
         let io = |e| CalibrateError::Io { path: path.display().to_string(), source: e };
-        if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
-            std::fs::create_dir_all(parent).map_err(io)?;
-        }
         let text = serde_json::to_string_pretty(&report).expect("serialisable report");
         std::fs::write(path, text + "\n").map_err(io)?;
     }
-    Ok(report)
+    if failed.is_empty() {
+        Ok(report)
+    } else {
+        Err(CalibrateError::ChecksFailed { report: Box::new(report), out: o.out.clone() })
+    }
+}
+
+/// The result of a finished check, or None with its error noted in `failed`.
+fn keep<T>(failed: &mut Vec<(Check, CalibrateError)>, check: Check, r: Result<T, CalibrateError>) -> Option<T> {
+    r.map_err(|e| failed.push((check, e))).ok()
+}
+
+/// The tension check on the bar in `dir`.
+fn tension_check(base: &Scene, dir: &Path, o: &CalibrateOptions) -> Result<TensionReport, CalibrateError> {
+    let specimen = specimen_info(dir)?;
+    let built = crate::scene::build(&tension_scene(base, dir)?).map_err(CalibrateError::Scene)?;
+    let volume = bounding_volume_m3(&built.particles);
+    let density = built.particles.total_mass() / volume;
+    let bar = crate::progress::step_bar(o.progress, 1, "");
+    let m = tension::run(built, &o.tension, &bar)?;
+    bar.finish_and_clear();
+    let transit = m.length_m / (m.youngs_modulus_pa.max(f64::MIN_POSITIVE) / density).sqrt();
+    Ok(TensionReport {
+        specimen,
+        options: o.tension.clone(),
+        youngs_modulus_pa: Verdict::new(m.youngs_modulus_pa, YOUNGS_MODULUS_PA),
+        poisson_ratio: Verdict::new(m.poisson_ratio, POISSON_RATIO),
+        failure_strain: Verdict::new(m.failure_strain, FAILURE_STRAIN),
+        strength_pa: Verdict::new(m.strength_pa, STRENGTH_PA),
+        bar_density_kg_per_m3: density,
+        axial_transit_time_s: transit,
+        loading_time_over_transit_time: m.failure_strain / o.tension.strain_rate_per_s / transit,
+        measurement: m,
+    })
+}
+
+type Outcome<T> = Option<Result<T, CalibrateError>>;
+
+/// The wave and contact checks (those wanted) from one impact run of the ball in `dir`. A ball
+/// too small for the wave fit band fails the wave check before the run; the contact check still
+/// runs.
+fn impact_checks(
+    base: &Scene,
+    dir: &Path,
+    o: &CalibrateOptions,
+    want_wave: bool,
+    want_contact: bool,
+) -> (Outcome<WaveReport>, Outcome<ContactReport>) {
+    let both = |e: CalibrateError| {
+        let text = e.to_string();
+        (want_wave.then_some(Err(e)), want_contact.then(|| Err(CalibrateError::Measurement(text))))
+    };
+    let prepared = specimen_info(dir).and_then(|specimen| {
+        let scene = impact_scene(base, dir, &o.impact)?;
+        let built = crate::scene::build(&scene).map_err(CalibrateError::Scene)?;
+        Ok((specimen, scene, built))
+    });
+    let (specimen, scene, built) = match prepared {
+        Ok(p) => p,
+        Err(e) => return both(e),
+    };
+    let band = impact::fit_band(&built.particles, &o.impact);
+    let band_error = || {
+        CalibrateError::Measurement(format!(
+            "--ball {}: the ball is too small for the wave-speed fit: {} station(s) of {:.2e} m lie in the fit band \
+             {:.2e}–{:.2e} m above its bottom (fit margin {:.2e} m from each end of its {:.2e} m height), at least 3 \
+             needed: a ball taller than about {:.1e} m",
+            dir.display(),
+            band.stations,
+            o.impact.bin_height_m,
+            band.heights_m[0],
+            band.heights_m[1],
+            o.impact.fit_margin_m,
+            band.sample_height_m,
+            2.0 * o.impact.fit_margin_m + 3.0 * o.impact.bin_height_m
+        ))
+    };
+    let wave_possible = band.stations >= 3;
+    if want_wave && !wave_possible && !want_contact {
+        return (Some(Err(band_error())), None);
+    }
+    let p = &built.particles;
+    let (mass, radius) = (p.total_mass(), 0.5 * max_extent_m(p));
+    let nu = POISSON_RATIO.value;
+    let t = &scene.target;
+    let e_star =
+        1.0 / ((1.0 - nu * nu) / YOUNGS_MODULUS_PA.value + (1.0 - t.poisson_ratio.powi(2)) / t.youngs_modulus_pa);
+    let hertz = impact::hertz_contact_time_s(mass, radius, e_star, o.impact.impact_velocity_m_per_s);
+    let bar = crate::progress::step_bar(o.progress, 1, "");
+    let run = impact::run(built, &o.impact, want_contact, &bar);
+    bar.finish_and_clear();
+    let m = match run {
+        Ok(m) => m,
+        Err(e) => return both(e),
+    };
+    let wave = want_wave.then(|| {
+        if !wave_possible {
+            return Err(band_error());
+        }
+        let w = m.wave.clone().ok_or_else(|| {
+            CalibrateError::Measurement(format!(
+                "fewer than three of the {} stations between {:.2e} m and {:.2e} m above the plate saw the front \
+                 within {:e} s",
+                band.stations, band.heights_m[0], band.heights_m[1], o.impact.max_time_s
+            ))
+        })?;
+        Ok(WaveReport {
+            specimen: specimen.clone(),
+            options: o.impact.clone(),
+            speed_m_per_s: Verdict::new(w.speed_m_per_s, WAVE_SPEED_M_PER_S),
+            measurement: w,
+            sensitivity: m.wave_sensitivity.clone(),
+        })
+    });
+    let contact = want_contact.then(|| {
+        let c = m.contact.ok_or_else(|| {
+            CalibrateError::Measurement(format!("the ball never touched the plate within {:e} s", o.impact.max_time_s))
+        })?;
+        Ok(ContactReport {
+            specimen,
+            options: o.impact.clone(),
+            contact_time_s: Verdict::new(c.contact_time_s, CONTACT_TIME_S),
+            hertz_continuum_contact_time_s: hertz,
+            measurement: c,
+        })
+    });
+    (wave, contact)
 }
 
 fn bounds(p: &crate::engine::state::Particles) -> ([f64; 3], [f64; 3]) {

@@ -76,7 +76,7 @@ impl TensionOptions {
                 Err(CalibrateError::invalid(field, v, "a finite number > 0"))
             }
         };
-        positive("tension.strain_rate_per_s", self.strain_rate_per_s)?;
+        positive("--strain-rate-per-s (tension.strain_rate_per_s)", self.strain_rate_per_s)?;
         positive("tension.clamp_thickness_m", self.clamp_thickness_m)?;
         positive("tension.max_strain", self.max_strain)?;
         let unit = |field: &str, v: f64| {

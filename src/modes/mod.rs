@@ -42,6 +42,9 @@ pub struct ModesOptions {
     pub measured_elastic: Option<(f64, f64)>,
     /// Recorded in the outputs.
     pub command_line: Vec<String>,
+    /// Show which stage runs, with the elapsed time, on stderr (the factorisation and the
+    /// eigensolve take a minute each on the default specimen).
+    pub progress: bool,
 }
 
 impl ModesOptions {
@@ -56,6 +59,7 @@ impl ModesOptions {
             tolerance: 1e-10,
             measured_elastic: None,
             command_line: Vec::new(),
+            progress: true,
         }
     }
 }
@@ -80,6 +84,8 @@ pub enum ModesError {
         path: String,
         source: std::io::Error,
     },
+    /// The output folder cannot be written (checked before any work).
+    Output(String),
 }
 
 impl ModesError {
@@ -96,6 +102,7 @@ impl std::fmt::Display for ModesError {
             Self::Solve(e) => write!(f, "{e}"),
             Self::Record(e) => write!(f, "{e}"),
             Self::Io { path, source } => write!(f, "{path}: {source}"),
+            Self::Output(m) => f.write_str(m),
         }
     }
 }
@@ -177,19 +184,38 @@ pub struct ModesRun {
 /// The whole command: load, assemble, solve, report, write.
 pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
     check_options(o)?;
+    if let Some(dir) = &o.out_dir {
+        crate::bench::output::prepare_dir("--out", dir).map_err(ModesError::Output)?;
+    }
     let t0 = std::time::Instant::now();
+    // Stages: load, assemble, factorise (or the dense solve), eigensolve, report.
+    let bar = crate::progress::step_bar(o.progress, 5, "modes");
+    bar.enable_steady_tick(std::time::Duration::from_secs(1));
+    bar.set_message(format!("loading {}", o.specimen_dir.display()));
+    let result = run_stages(o, t0, &bar);
+    bar.finish_and_clear();
+    result
+}
+
+fn run_stages(o: &ModesOptions, t0: std::time::Instant, bar: &indicatif::ProgressBar) -> Result<ModesRun, ModesError> {
     let loaded = load(o)?;
     let particles = &loaded.built.particles;
     let n_dof = 6 * particles.len();
-    if o.count + RIGID_MODES > n_dof {
+    let max_count = solve::max_count(n_dof);
+    if o.count > max_count {
+        let why = if n_dof <= solve::DENSE_MAX_DOF {
+            "DOF − 6 rigid-body modes".to_string()
+        } else {
+            format!(
+                "the sparse solver's limit: its Krylov basis of twice the modes plus guards must stay below the \
+                 {n_dof} DOF (a dense solve is used up to {} DOF)",
+                solve::DENSE_MAX_DOF
+            )
+        };
         return Err(ModesError::invalid(
             "--count",
             o.count,
-            format!(
-                "at most DOF − 6 = {} for this specimen ({} particles)",
-                n_dof.saturating_sub(RIGID_MODES),
-                particles.len()
-            ),
+            format!("at most {max_count} for this specimen ({} particles, {n_dof} DOF): {why}", particles.len()),
         ));
     }
     if !loaded.section.is_moment_balanced() {
@@ -206,9 +232,15 @@ pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
     }
     let t_load = t0.elapsed().as_secs_f64();
     let t1 = std::time::Instant::now();
+    bar.set_position(1);
+    bar.set_message(format!("assembling K ({n_dof} DOF, {} beams)", loaded.built.beams.len()));
     let system = stiffness::assemble(particles, &loaded.built.beams, &loaded.section);
     let t_assemble = t1.elapsed().as_secs_f64();
-    let eigen = solve::lowest(&system, &particles.pos, o.count, o.tolerance).map_err(ModesError::Solve)?;
+    bar.set_position(2);
+    let eigen =
+        solve::lowest_with_progress(&system, &particles.pos, o.count, o.tolerance, bar).map_err(ModesError::Solve)?;
+    bar.set_position(4);
+    bar.set_message("report");
     let timings = report::Timings {
         load_s: t_load,
         assemble_s: t_assemble,
@@ -219,7 +251,6 @@ pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
     let report = report::Report::new(&loaded, &system, &eigen, o, timings)?;
     let mut files = Vec::new();
     if let Some(dir) = &o.out_dir {
-        std::fs::create_dir_all(dir).map_err(|e| io_error(dir, e))?;
         files = report.write(dir)?;
     }
     Ok(ModesRun { report, files })

@@ -17,6 +17,7 @@
 //! mechanism) is not deflated and shows as an elastic eigenvalue ≈ 0, which the report rejects.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
+use faer::linalg::solvers::DenseSolveCore;
 use faer::matrix_free::LinOp;
 use faer::matrix_free::eigen::{PartialEigenParams, partial_self_adjoint_eigen, partial_self_adjoint_eigen_scratch};
 use faer::perm::PermRef;
@@ -58,6 +59,12 @@ pub enum SolveError {
     /// K̃ − σI was not positive definite (a beam law with negative stiffness, or a bad shift).
     NotPositiveDefinite(String),
     OutOfMemory(String),
+    /// More modes than either solver can give for this system (see [`max_count`]).
+    TooManyModes {
+        requested: usize,
+        max: usize,
+        n_dof: usize,
+    },
 }
 
 impl std::fmt::Display for SolveError {
@@ -65,6 +72,11 @@ impl std::fmt::Display for SolveError {
         match self {
             SolveError::NotPositiveDefinite(m) => write!(f, "K − σM is not positive definite: {m}"),
             SolveError::OutOfMemory(m) => write!(f, "out of memory in the eigensolver: {m}"),
+            SolveError::TooManyModes { requested, max, n_dof } => write!(
+                f,
+                "--count = {requested}: expected 1 … {max} for this specimen ({n_dof} DOF; above {DENSE_MAX_DOF} DOF \
+                 the sparse Krylov solver needs twice the modes plus guards below the DOF)"
+            ),
         }
     }
 }
@@ -156,18 +168,73 @@ pub fn rigid_basis(pos: &[Vec3], mass_diag: &[f64]) -> Vec<Vec<f64>> {
     basis
 }
 
+/// faer's Krylov–Schur solver builds a basis of max(2·32, 2·k) vectors for k wanted pairs and
+/// panics unless that is below the matrix size (faer 0.24, `partial_self_adjoint_eigen`).
+const KRYLOV_MIN_DIM: usize = 32;
+
+/// Systems up to this size are solved densely when the Krylov basis would not fit: the dense
+/// matrix is n² × 8 bytes (72 MB at 3 000 DOF) and the eigensolve O(n³), seconds at this size.
+pub const DENSE_MAX_DOF: usize = 3000;
+
+/// Pairs handed to the Krylov solver for `count` wanted ones: the guard vectors of [`lowest`].
+fn guarded_count(n_dof: usize, count: usize) -> usize {
+    (count + (count / 2).max(8)).min(n_dof.saturating_sub(RIGID))
+}
+
+/// Whether the sparse shift-invert solver can deliver `count` elastic pairs of an `n_dof` system.
+pub fn sparse_supports(n_dof: usize, count: usize) -> bool {
+    (2 * KRYLOV_MIN_DIM).max(2 * guarded_count(n_dof, count)) < n_dof
+}
+
+/// The most elastic modes [`lowest`] can compute for an `n_dof` system: all n − 6 where the dense
+/// solver takes the system, else what the Krylov basis allows (about a third of the DOF).
+pub fn max_count(n_dof: usize) -> usize {
+    if n_dof <= DENSE_MAX_DOF {
+        return n_dof.saturating_sub(RIGID);
+    }
+    let mut c = n_dof / 3;
+    while c > 0 && !sparse_supports(n_dof, c) {
+        c -= 1;
+    }
+    c
+}
+
 /// The `count` smallest elastic eigenpairs of K θ = λ M θ (rigid-body modes deflated),
-/// `count` ≤ n_dof − 6. `pos` are the rest positions (for the rigid rotations).
+/// `count` ≤ [`max_count`]. `pos` are the rest positions (for the rigid rotations). The sparse
+/// shift-invert solver where its Krylov basis fits below the matrix size, else (small systems, or
+/// most of their modes) a dense eigendecomposition of the same deflated matrix.
 pub fn lowest(system: &System, pos: &[Vec3], count: usize, tolerance: f64) -> Result<Eigen, SolveError> {
+    lowest_with_progress(system, pos, count, tolerance, &indicatif::ProgressBar::hidden())
+}
+
+/// [`lowest`], saying on `bar` which stage (factorisation, eigensolve) is running.
+pub fn lowest_with_progress(
+    system: &System,
+    pos: &[Vec3],
+    count: usize,
+    tolerance: f64,
+    bar: &indicatif::ProgressBar,
+) -> Result<Eigen, SolveError> {
     let n = system.n_dof;
-    let d: Vec<f64> = system.mass_diag.iter().map(|m| 1.0 / m.sqrt()).collect();
-    let rigid = rigid_basis(pos, &system.mass_diag);
-    // Rᵀ K̃ R = (DR)ᵀ K (DR): how near zero the assembled K leaves the rigid modes.
+    if count == 0 || count > max_count(n) {
+        return Err(SolveError::TooManyModes { requested: count, max: max_count(n), n_dof: n });
+    }
+    if sparse_supports(n, count) {
+        lowest_sparse(system, pos, count, tolerance, bar)
+    } else {
+        bar.set_message(format!("dense eigensolve of {n} DOF"));
+        lowest_dense(system, pos, count)
+    }
+}
+
+/// Eigenvalues of Rᵀ K̃ R = (DR)ᵀ K (DR) over the rigid basis R, ascending: how near zero the
+/// assembled K leaves the rigid modes.
+fn rigid_rayleigh(system: &System, d: &[f64], rigid: &[Vec<f64>]) -> Vec<f64> {
     let k_rigid: Vec<Vec<f64>> = rigid
         .iter()
         .map(|r| {
-            let theta: Vec<f64> = r.iter().zip(&d).map(|(a, b)| a * b).collect();
-            system.mul(&theta).iter().zip(&d).map(|(a, b)| a * b).collect()
+            let theta: Vec<f64> = r.iter().zip(d).map(|(a, b)| a * b).collect();
+            system.mul(&theta).iter().zip(d).map(|(a, b)| a * b).collect()
         })
         .collect();
     let small =
@@ -175,6 +242,123 @@ pub fn lowest(system: &System, pos: &[Vec3], count: usize, tolerance: f64) -> Re
     let mut rigid_eigenvalues: Vec<f64> =
         nalgebra::SymmetricEigen::new((&small + small.transpose()) * 0.5).eigenvalues.iter().copied().collect();
     rigid_eigenvalues.sort_by(f64::total_cmp);
+    rigid_eigenvalues
+}
+
+/// ‖Kθ − λMθ‖ / ‖Kθ‖ of each pair.
+fn residuals(system: &System, pairs: &[(f64, Vec<f64>)]) -> Vec<f64> {
+    pairs
+        .iter()
+        .map(|(lambda, theta)| {
+            let k_theta = system.mul(theta);
+            let (mut r2, mut k2) = (0.0, 0.0);
+            for i in 0..system.n_dof {
+                let r = k_theta[i] - lambda * system.mass_diag[i] * theta[i];
+                r2 += r * r;
+                k2 += k_theta[i] * k_theta[i];
+            }
+            if k2 > 0.0 { (r2 / k2).sqrt() } else { f64::INFINITY }
+        })
+        .collect()
+}
+
+/// Rayleigh–Ritz on an orthonormal basis V (columns, in the scaled coordinates y): H = Vᵀ K̃ V,
+/// H = Q Λ Qᵀ, modes V Q; the `wanted` lowest pairs (λ, θ = D y), ascending. It separates
+/// near-degenerate pairs that the eigensolver returned mixed.
+fn rayleigh_ritz(system: &System, d: &[f64], vecs: MatRef<'_, f64>, wanted: usize) -> Vec<(f64, Vec<f64>)> {
+    let (n, count) = (vecs.nrows(), vecs.ncols());
+    let kv: Vec<Vec<f64>> = (0..count)
+        .map(|k| {
+            let theta: Vec<f64> = (0..n).map(|i| vecs[(i, k)] * d[i]).collect();
+            system.mul(&theta).iter().zip(d).map(|(a, b)| a * b).collect()
+        })
+        .collect();
+    let h = nalgebra::DMatrix::from_fn(count, count, |a, b| (0..n).map(|i| vecs[(i, a)] * kv[b][i]).sum::<f64>());
+    let eig = nalgebra::SymmetricEigen::new((&h + h.transpose()) * 0.5);
+    let mut pairs: Vec<(f64, Vec<f64>)> = (0..count)
+        .map(|c| {
+            let y: Vec<f64> =
+                (0..n).map(|i| (0..count).map(|a| vecs[(i, a)] * eig.eigenvectors[(a, c)]).sum::<f64>()).collect();
+            (eig.eigenvalues[c], y.iter().zip(d).map(|(a, b)| a * b).collect::<Vec<f64>>())
+        })
+        .collect();
+    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
+    pairs.truncate(wanted);
+    pairs
+}
+
+/// The dense path, the sparse one's computation with dense matrices: the eigenpairs of
+/// B = P(K̃ − σI)⁻¹P with the same shift σ and the same deflation P of the rigid modes (which
+/// B maps to 0), the largest μ giving the smallest λ = σ + 1/μ, then the same Rayleigh–Ritz
+/// step. Inverting keeps the relative accuracy of the lowest modes, which a dense solve of K̃
+/// itself loses to ε·λ_max of the stiff rotations (~1e-6 of λ₁ on a 366-particle ball).
+fn lowest_dense(system: &System, pos: &[Vec3], count: usize) -> Result<Eigen, SolveError> {
+    let n = system.n_dof;
+    let d: Vec<f64> = system.mass_diag.iter().map(|m| 1.0 / m.sqrt()).collect();
+    let rigid = rigid_basis(pos, &system.mass_diag);
+    let rigid_eigenvalues = rigid_rayleigh(system, &d, &rigid);
+    let t0 = std::time::Instant::now();
+    let mut k = Mat::<f64>::zeros(n, n);
+    for col in 0..n {
+        for idx in system.col_ptr[col]..system.col_ptr[col + 1] {
+            let row = system.row_idx[idx];
+            let v = system.values[idx] * d[row] * d[col];
+            k[(row, col)] = v;
+            k[(col, row)] = v;
+        }
+    }
+    let mean_diag = (0..n).map(|c| k[(c, c)]).sum::<f64>() / n as f64;
+    let shift = SHIFT_OF_MEAN_DIAGONAL * mean_diag;
+    for c in 0..n {
+        k[(c, c)] -= shift;
+    }
+    let inverse = k.llt(Side::Lower).map_err(|e| SolveError::NotPositiveDefinite(format!("{e:?}")))?.inverse();
+    drop(k);
+    // P B P = B − R(RᵀB) − (BR)Rᵀ + R(RᵀBR)Rᵀ, as two one-sided projections.
+    let r = Mat::<f64>::from_fn(n, RIGID, |i, j| rigid[j][i]);
+    let bp = &inverse - (&inverse * &r) * r.transpose();
+    drop(inverse);
+    let b = &bp - &r * (r.transpose() * &bp);
+    drop(bp);
+    let factor_time_s = t0.elapsed().as_secs_f64();
+    let t1 = std::time::Instant::now();
+    let evd = b
+        .self_adjoint_eigen(Side::Lower)
+        .map_err(|e| SolveError::NotPositiveDefinite(format!("dense eigensolve did not converge: {e:?}")))?;
+    let solve_time_s = t1.elapsed().as_secs_f64();
+    // μ ascending: the largest (the lowest λ) are the last columns; the guard vectors as in
+    // the sparse path.
+    let u = evd.U();
+    let g = guarded_count(n, count);
+    let basis = Mat::<f64>::from_fn(n, g, |i, j| u[(i, n - 1 - j)]);
+    let pairs = rayleigh_ritz(system, &d, basis.as_ref(), count);
+    let residuals = residuals(system, &pairs);
+    let (eigenvalues, modes) = pairs.into_iter().unzip();
+    Ok(Eigen {
+        rigid_eigenvalues,
+        eigenvalues,
+        modes,
+        shift,
+        residuals,
+        factor_time_s,
+        solve_time_s,
+        nnz_lower: system.row_idx.len(),
+        factor_nnz: n * (n + 1) / 2,
+    })
+}
+
+/// The sparse path: shift-invert Krylov–Schur on P(K̃ − σI)⁻¹P (the module note).
+fn lowest_sparse(
+    system: &System,
+    pos: &[Vec3],
+    count: usize,
+    tolerance: f64,
+    bar: &indicatif::ProgressBar,
+) -> Result<Eigen, SolveError> {
+    let n = system.n_dof;
+    let d: Vec<f64> = system.mass_diag.iter().map(|m| 1.0 / m.sqrt()).collect();
+    let rigid = rigid_basis(pos, &system.mass_diag);
+    let rigid_eigenvalues = rigid_rayleigh(system, &d, &rigid);
     // K̃ = D K D on the lower triangle; the diagonal entry is the first of each column.
     let mut values: Vec<f64> = Vec::with_capacity(system.values.len());
     for col in 0..n {
@@ -190,6 +374,7 @@ pub fn lowest(system: &System, pos: &[Vec3], count: usize, tolerance: f64) -> Re
     let symbolic = SymbolicSparseColMatRef::new_checked(n, n, &system.col_ptr, None, &system.row_idx);
     let matrix = SparseColMatRef::new(symbolic, &values);
     let t0 = std::time::Instant::now();
+    bar.set_message(format!("sparse Cholesky factorisation of {n} DOF"));
     let par = Par::Seq;
     // Nested dissection on the particle graph, each particle's 6 DOF together (ordering.rs);
     // fwd[new] = old, as faer's AMD returns it.
@@ -231,13 +416,15 @@ pub fn lowest(system: &System, pos: &[Vec3], count: usize, tolerance: f64) -> Re
     let op = ShiftInvert { symbolic, l_values, n, rigid };
 
     let t1 = std::time::Instant::now();
+    bar.inc(1);
+    bar.set_message(format!("Krylov–Schur eigensolve of {count} modes (Cholesky took {factor_time_s:.1} s)"));
     let params = PartialEigenParams::default();
     // Guard vectors: the Krylov–Schur iteration converges the outermost μ first and may return a
     // mix of two near-degenerate eigenvectors at the edge of the wanted set; the guards move that
     // edge past the reported modes, and a Rayleigh–Ritz step on the whole returned basis below
     // separates mixed pairs inside it.
     let wanted = count;
-    let count = (count + (count / 2).max(8)).min(n - RIGID);
+    let count = guarded_count(n, count);
     let mut buffer = MemBuffer::try_new(partial_self_adjoint_eigen_scratch(&op, count, par, params))
         .map_err(|e| SolveError::OutOfMemory(format!("{e:?}")))?;
     let stack = MemStack::new(&mut buffer);
@@ -258,37 +445,8 @@ pub fn lowest(system: &System, pos: &[Vec3], count: usize, tolerance: f64) -> Re
     let solve_time_s = t1.elapsed().as_secs_f64();
 
     drop(mu);
-    // Rayleigh–Ritz on the returned orthonormal basis V: H = Vᵀ K̃ V, H = Q Λ Qᵀ, modes V Q.
-    let kv: Vec<Vec<f64>> = (0..count)
-        .map(|k| {
-            let theta: Vec<f64> = (0..n).map(|i| vecs[(i, k)] * d[i]).collect();
-            system.mul(&theta).iter().zip(&d).map(|(a, b)| a * b).collect()
-        })
-        .collect();
-    let h = nalgebra::DMatrix::from_fn(count, count, |a, b| (0..n).map(|i| vecs[(i, a)] * kv[b][i]).sum::<f64>());
-    let eig = nalgebra::SymmetricEigen::new((&h + h.transpose()) * 0.5);
-    let mut pairs: Vec<(f64, Vec<f64>)> = (0..count)
-        .map(|c| {
-            let y: Vec<f64> =
-                (0..n).map(|i| (0..count).map(|a| vecs[(i, a)] * eig.eigenvectors[(a, c)]).sum::<f64>()).collect();
-            (eig.eigenvalues[c], y.iter().zip(&d).map(|(a, b)| a * b).collect::<Vec<f64>>())
-        })
-        .collect();
-    pairs.sort_by(|a, b| a.0.total_cmp(&b.0));
-    pairs.truncate(wanted);
-    let residuals = pairs
-        .iter()
-        .map(|(lambda, theta)| {
-            let k_theta = system.mul(theta);
-            let (mut r2, mut k2) = (0.0, 0.0);
-            for i in 0..n {
-                let r = k_theta[i] - lambda * system.mass_diag[i] * theta[i];
-                r2 += r * r;
-                k2 += k_theta[i] * k_theta[i];
-            }
-            if k2 > 0.0 { (r2 / k2).sqrt() } else { f64::INFINITY }
-        })
-        .collect();
+    let pairs = rayleigh_ritz(system, &d, vecs.as_ref(), wanted);
+    let residuals = residuals(system, &pairs);
     let (eigenvalues, modes) = pairs.into_iter().unzip();
     Ok(Eigen {
         rigid_eigenvalues,

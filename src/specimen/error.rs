@@ -19,6 +19,8 @@ pub enum SpecimenError {
     Recipe { path: String, reason: String },
     /// The packing dynamics went wrong (a non-finite state).
     Dynamics(String),
+    /// The output folder cannot be written (checked before the build).
+    Output(String),
 }
 
 impl SpecimenError {
@@ -44,6 +46,7 @@ impl fmt::Display for SpecimenError {
             ),
             Self::Recipe { path, reason } => write!(f, "{path}: not a valid specimen recipe: {reason}"),
             Self::Dynamics(m) => write!(f, "specimen packing failed: {m}"),
+            Self::Output(m) => f.write_str(m),
         }
     }
 }

@@ -21,6 +21,9 @@ pub struct LatticeParams {
     pub seed: u64,
 }
 
+/// Most lattice sites per side: 1600³ ≈ 4.1e9 would overflow the u32 particle index.
+pub const MAX_SITES_PER_SIDE: usize = 1600;
+
 impl LatticeParams {
     /// The paper's lattice: 30³ sites, D1 = 0.5 mm, D2 = 0.95·D1, box ≈ 8× the sphere volume.
     pub fn paper(seed: u64) -> Self {
@@ -35,9 +38,12 @@ impl LatticeParams {
     }
 
     pub fn validate(&self) -> Result<(), SpecimenError> {
-        if self.n_per_side == 0 || self.n_per_side > 1600 {
-            // 1600³ ≈ 4.1e9 would overflow the u32 particle index.
-            return Err(SpecimenError::invalid("n_per_side", self.n_per_side.to_string(), "1..=1600"));
+        if self.n_per_side == 0 || self.n_per_side > MAX_SITES_PER_SIDE {
+            return Err(SpecimenError::invalid(
+                "n_per_side",
+                self.n_per_side.to_string(),
+                format!("1..={MAX_SITES_PER_SIDE}"),
+            ));
         }
         if !(self.d1_m.is_finite() && self.d1_m > 0.0) {
             return Err(SpecimenError::invalid("d1_m", self.d1_m.to_string(), "finite and > 0"));

@@ -22,7 +22,7 @@ use serde::{Deserialize, Serialize};
 
 use super::delaunay::delaunay;
 use super::file::{SpecimenMeta, content_hash, write_specimen};
-use super::lattice::{Containment, LatticeParams, TrimRegion, cubic_lattice, trim};
+use super::lattice::{Containment, LatticeParams, MAX_SITES_PER_SIDE, TrimRegion, cubic_lattice, trim};
 use super::packing::{
     GasCollapseParams, GasCollapseReport, RampParams, RampReport, gas_and_collapse, hertz_collision_time_s,
     stiffness_ramp,
@@ -138,8 +138,30 @@ fn check(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecimenError> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(SpecimenError::invalid(field, v.to_string(), format!("[{lo:e}, {hi:e}]")))
+        Err(SpecimenError::invalid(field, fmt_value(v), format!("[{lo:e}, {hi:e}]")))
     }
+}
+
+/// A value as a user reads it: plain in the everyday range, scientific outside it (1e300 would
+/// otherwise print as 301 digits).
+pub fn fmt_value(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e6).contains(&v.abs()) { v.to_string() } else { format!("{v:e}") }
+}
+
+/// The shape's size against [`Recipe::size_range_m`], the range stated with its reasons.
+fn check_size(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecimenError> {
+    if v.is_finite() && v >= lo && v <= hi {
+        return Ok(());
+    }
+    Err(SpecimenError::invalid(
+        field,
+        format!("{} m", fmt_value(v)),
+        format!(
+            "[{lo:.3e}, {hi:.3e}] m: at least 2·d1_m (a smaller shape keeps too few particles for a beam), at most what \
+             the largest lattice ({MAX_SITES_PER_SIDE}³ sites) packs at this d1_m, \
+             agglomerate_solid_fraction_estimate and agglomerate_margin_d1"
+        ),
+    ))
 }
 
 fn check_count(field: &str, v: u64, lo: u64, hi: u64) -> Result<(), SpecimenError> {
@@ -163,10 +185,6 @@ impl Recipe {
 
     /// Range checks; every error names the field, its value and the allowed range.
     pub fn validate(&self) -> Result<(), SpecimenError> {
-        check("diameter_m", self.diameter_m, 1e-6, 10.0)?;
-        for (a, &s) in self.bar_size_m.iter().enumerate() {
-            check(&format!("bar_size_m[{a}]"), s, 1e-6, 10.0)?;
-        }
         check("d1_m", self.d1_m, 1e-7, 1.0)?;
         check("d2_over_d1", self.d2_over_d1, 0.1, 1.0)?;
         if let Some(n) = self.lattice_sites_per_side {
@@ -174,6 +192,29 @@ impl Recipe {
         }
         check("agglomerate_solid_fraction_estimate", self.agglomerate_solid_fraction_estimate, 0.3, 0.74)?;
         check("agglomerate_margin_d1", self.agglomerate_margin_d1, 0.0, 100.0)?;
+        // The shape's size: at least 2·D1 (a smaller shape keeps too few particles for a beam), at
+        // most what the largest lattice (MAX_SITES_PER_SIDE per side) packs around it.
+        let (lo, hi) = self.size_range_m();
+        match self.shape {
+            RecipeShape::Sphere => check_size("diameter_m", self.diameter_m, lo, hi)?,
+            RecipeShape::Bar => {
+                for (a, &s) in self.bar_size_m.iter().enumerate() {
+                    check_size(&format!("bar_size_m[{a}]"), s, lo, hi)?;
+                }
+                if self.lattice_sites_per_side.is_none() && self.sites_estimate() > MAX_SITES_PER_SIDE as f64 {
+                    return Err(SpecimenError::invalid(
+                        "bar_size_m",
+                        format!("{:?}", self.bar_size_m.map(fmt_value)),
+                        format!(
+                            "sides whose half-diagonal is at most {:e} m (the largest lattice, {MAX_SITES_PER_SIDE} \
+                             sites per side at D1 = {:e} m)",
+                            0.5 * hi,
+                            self.d1_m
+                        ),
+                    ));
+                }
+            }
+        }
         // The lattice spacing must be at least D1 (no overlap at the start): box/sphere volume
         // ≥ D1³ / mean sphere volume.
         let min_ratio = self.d1_m.powi(3) / self.mean_sphere_volume_m3();
@@ -216,12 +257,28 @@ impl Recipe {
     /// Lattice sites per side: given, or the smallest n whose n³ spheres at the estimated solid
     /// fraction fill a ball of the shape's bounding radius plus the margin.
     pub fn sites_per_side(&self) -> usize {
-        self.lattice_sites_per_side.unwrap_or_else(|| {
-            let r = self.shape_bounding_radius_m() + self.agglomerate_margin_d1 * self.d1_m;
-            let n = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3) * self.agglomerate_solid_fraction_estimate
-                / self.mean_sphere_volume_m3();
-            (n.cbrt().ceil() as usize).max(4)
-        })
+        self.lattice_sites_per_side.unwrap_or_else(|| (self.sites_estimate().ceil() as usize).max(4))
+    }
+
+    /// The n of [`Self::sites_per_side`] before rounding up.
+    fn sites_estimate(&self) -> f64 {
+        let r = self.shape_bounding_radius_m() + self.agglomerate_margin_d1 * self.d1_m;
+        let n = 4.0 / 3.0 * std::f64::consts::PI * r.powi(3) * self.agglomerate_solid_fraction_estimate
+            / self.mean_sphere_volume_m3();
+        n.cbrt()
+    }
+
+    /// The allowed ball diameter (or bar side, bar half-diagonal for the upper end) \[m]: from 2·D1
+    /// to the diameter whose bounding ball plus margin the largest lattice fills; with
+    /// `lattice_sites_per_side` given, the upper end is that of the lattice limit too (the build
+    /// then says whether the given lattice is large enough).
+    pub fn size_range_m(&self) -> (f64, f64) {
+        let sites = MAX_SITES_PER_SIDE as f64;
+        let r = (sites.powi(3) * self.mean_sphere_volume_m3()
+            / (4.0 / 3.0 * std::f64::consts::PI * self.agglomerate_solid_fraction_estimate))
+            .cbrt()
+            - self.agglomerate_margin_d1 * self.d1_m;
+        (2.0 * self.d1_m, 2.0 * r)
     }
 
     /// Lattice spacing \[m] that gives the periodic box its volume ratio.
@@ -430,11 +487,24 @@ pub fn build(recipe: &Recipe, seed: u64, progress: bool) -> Result<Built, Specim
     let agglomerate_radius = (5.0 / 3.0 * mean_r2).sqrt();
     let needed = recipe.shape_bounding_radius_m();
     if agglomerate_radius < needed + 0.5 * recipe.d1_m {
-        return Err(SpecimenError::invalid(
-            "lattice_sites_per_side",
-            format!("{n} (agglomerate radius {agglomerate_radius:.4e} m)"),
-            format!("a lattice whose agglomerate exceeds the shape's bounding radius {needed:.4e} m by ≥ D1/2"),
-        ));
+        let wanted = format!("an agglomerate that exceeds the shape's bounding radius {needed:.4e} m by ≥ D1/2");
+        return Err(match recipe.lattice_sites_per_side {
+            Some(_) => SpecimenError::invalid(
+                "lattice_sites_per_side",
+                format!("{n} (agglomerate radius {agglomerate_radius:.4e} m)"),
+                format!("a lattice large enough for {wanted}"),
+            ),
+            // The lattice was sized from these two estimates: name them, not the derived size.
+            None => SpecimenError::invalid(
+                "agglomerate_margin_d1 and agglomerate_solid_fraction_estimate",
+                format!(
+                    "{} and {} (they sized the lattice to {n} sites per side, whose agglomerate radius is \
+                     {agglomerate_radius:.4e} m)",
+                    recipe.agglomerate_margin_d1, recipe.agglomerate_solid_fraction_estimate
+                ),
+                format!("values that give {wanted}: raise either, or set lattice_sites_per_side above {n}"),
+            ),
+        });
     }
 
     // Step 7: trim to the shape about the agglomerate's centre.
@@ -513,8 +583,23 @@ pub fn command(
         recipe.shape = s;
     }
     if let Some(d) = diameter_m {
+        if recipe.shape == RecipeShape::Bar {
+            return Err(SpecimenError::invalid(
+                "--diameter-m",
+                fmt_value(d),
+                "no value with --shape bar (the bar's sides are bar_size_m of a --recipe file)",
+            ));
+        }
         recipe.diameter_m = d;
     }
+    // Name the option the user wrote, not the recipe field it sets.
+    recipe.validate().map_err(|e| match e {
+        SpecimenError::InvalidParameter { field, value, allowed } if diameter_m.is_some() && field == "diameter_m" => {
+            SpecimenError::InvalidParameter { field: "--diameter-m".into(), value, allowed }
+        }
+        e => e,
+    })?;
+    crate::bench::output::prepare_dir("--out", out).map_err(SpecimenError::Output)?;
     let r = build_and_write(out, &recipe, seed, progress)?;
     if !r.gas_and_collapse.collapse_came_to_rest {
         eprintln!(
