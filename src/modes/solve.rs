@@ -287,6 +287,34 @@ fn rayleigh_ritz(system: &System, d: &[f64], vecs: MatRef<'_, f64>, wanted: usiz
     pairs
 }
 
+/// What either path knows before its Rayleigh–Ritz step.
+struct Solved {
+    rigid_eigenvalues: Vec<f64>,
+    shift: f64,
+    factor_time_s: f64,
+    solve_time_s: f64,
+    factor_nnz: usize,
+}
+
+/// The end of both paths: Rayleigh–Ritz on the solver's basis, and the residual of each pair.
+fn finish(system: &System, d: &[f64], basis: MatRef<'_, f64>, wanted: usize, solved: Solved) -> Eigen {
+    let pairs = rayleigh_ritz(system, d, basis, wanted);
+    let residuals = residuals(system, &pairs);
+    let (eigenvalues, modes) = pairs.into_iter().unzip();
+    let Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz } = solved;
+    Eigen {
+        rigid_eigenvalues,
+        eigenvalues,
+        modes,
+        shift,
+        residuals,
+        factor_time_s,
+        solve_time_s,
+        nnz_lower: system.row_idx.len(),
+        factor_nnz,
+    }
+}
+
 /// The dense path, the sparse one's computation with dense matrices: the eigenpairs of
 /// B = P(K̃ − σI)⁻¹P with the same shift σ and the same deflation P of the rigid modes (which
 /// B maps to 0), the largest μ giving the smallest λ = σ + 1/μ, then the same Rayleigh–Ritz
@@ -331,20 +359,8 @@ fn lowest_dense(system: &System, pos: &[Vec3], count: usize) -> Result<Eigen, So
     let u = evd.U();
     let g = guarded_count(n, count);
     let basis = Mat::<f64>::from_fn(n, g, |i, j| u[(i, n - 1 - j)]);
-    let pairs = rayleigh_ritz(system, &d, basis.as_ref(), count);
-    let residuals = residuals(system, &pairs);
-    let (eigenvalues, modes) = pairs.into_iter().unzip();
-    Ok(Eigen {
-        rigid_eigenvalues,
-        eigenvalues,
-        modes,
-        shift,
-        residuals,
-        factor_time_s,
-        solve_time_s,
-        nnz_lower: system.row_idx.len(),
-        factor_nnz: n * (n + 1) / 2,
-    })
+    let solved = Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz: n * (n + 1) / 2 };
+    Ok(finish(system, &d, basis.as_ref(), count, solved))
 }
 
 /// The sparse path: shift-invert Krylov–Schur on P(K̃ − σI)⁻¹P (the module note).
@@ -445,20 +461,8 @@ fn lowest_sparse(
     let solve_time_s = t1.elapsed().as_secs_f64();
 
     drop(mu);
-    let pairs = rayleigh_ritz(system, &d, vecs.as_ref(), wanted);
-    let residuals = residuals(system, &pairs);
-    let (eigenvalues, modes) = pairs.into_iter().unzip();
-    Ok(Eigen {
-        rigid_eigenvalues,
-        eigenvalues,
-        modes,
-        shift,
-        residuals,
-        factor_time_s,
-        solve_time_s,
-        nnz_lower: system.row_idx.len(),
-        factor_nnz,
-    })
+    let solved = Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz };
+    Ok(finish(system, &d, vecs.as_ref(), wanted, solved))
 }
 
 /// The particle graph of the stiffness: particle q is a neighbour of p when they share a block.
