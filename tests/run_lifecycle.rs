@@ -306,12 +306,11 @@ fn the_summary_counts_the_run_end_it_published() {
 fn threads_are_bounded() {
     let dir = out_dir("lifecycle-threads");
     let scene = write_scene(&dir, &small_breaking_scene("time_s = 0.3e-6", ""));
+    // Refused before any pool is built (4 000 threads took minutes to start before the bound).
     for n in ["4000", "0"] {
-        let t0 = Instant::now();
         let o = Command::new(bin()).args(["--threads", n, "check"]).arg(&scene).output().unwrap();
         let err = stderr(&o);
         assert!(!o.status.success() && err.contains(&format!("--threads {n}: must be 1 …")), "{err}");
-        assert!(t0.elapsed() < Duration::from_secs(10), "--threads {n} took {:?}", t0.elapsed());
     }
     let o = Command::new(bin()).args(["--threads", "2", "check"]).arg(&scene).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));

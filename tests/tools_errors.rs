@@ -242,7 +242,10 @@ fn bench_bounds_and_exports() {
     fails_with(&["bench", "lammps-export", "--scene", spheres.to_str().unwrap(), "--out", out], &["no beams"]);
     let (code, so, se) = run(&["bench", "split", "--scene", sc, "--steps", "3", "--warm-up", "0", "--out", out]);
     assert_eq!(code, 0, "{se}");
-    assert!(so.contains("below the 10 ms clock resolution"), "{so}");
+    // Three steps of six particles take far less than the 10 ms clock tick of the CPU time, but
+    // a loaded machine may still see one tick: either way the line must not read "0.000 ms".
+    let cpu = so.lines().find(|l| l.starts_with("CPU time of all threads per step:")).expect("a CPU time line");
+    assert!(cpu.contains("below the 10 ms clock resolution") || !cpu.contains(" 0.000 ms"), "{so}");
 }
 
 /// Defect 12: calibrate's errors name the command-line option.
