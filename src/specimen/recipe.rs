@@ -18,6 +18,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use crate::progress::step_bar;
+use crate::scene::fmt_number;
 use serde::{Deserialize, Serialize};
 
 use super::delaunay::delaunay;
@@ -138,14 +139,8 @@ fn check(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecimenError> {
     if v.is_finite() && v >= lo && v <= hi {
         Ok(())
     } else {
-        Err(SpecimenError::invalid(field, fmt_value(v), format!("[{lo:e}, {hi:e}]")))
+        Err(SpecimenError::invalid(field, fmt_number(v), format!("[{lo:e}, {hi:e}]")))
     }
-}
-
-/// A value as a user reads it: plain in the everyday range, scientific outside it (1e300 would
-/// otherwise print as 301 digits).
-pub fn fmt_value(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() || (1e-4..1e6).contains(&v.abs()) { v.to_string() } else { format!("{v:e}") }
 }
 
 /// The shape's size against [`Recipe::size_range_m`], the range stated with its reasons.
@@ -155,7 +150,7 @@ fn check_size(field: &str, v: f64, lo: f64, hi: f64) -> Result<(), SpecimenError
     }
     Err(SpecimenError::invalid(
         field,
-        format!("{} m", fmt_value(v)),
+        format!("{} m", fmt_number(v)),
         format!(
             "[{lo:.3e}, {hi:.3e}] m: at least 2·d1_m (a smaller shape keeps too few particles for a beam), at most what \
              the largest lattice ({MAX_SITES_PER_SIDE}³ sites) packs at this d1_m, \
@@ -204,7 +199,7 @@ impl Recipe {
                 if self.lattice_sites_per_side.is_none() && self.sites_estimate() > MAX_SITES_PER_SIDE as f64 {
                     return Err(SpecimenError::invalid(
                         "bar_size_m",
-                        format!("{:?}", self.bar_size_m.map(fmt_value)),
+                        format!("{:?}", self.bar_size_m.map(fmt_number)),
                         format!(
                             "sides whose half-diagonal is at most {:e} m (the largest lattice, {MAX_SITES_PER_SIDE} \
                              sites per side at D1 = {:e} m)",
@@ -586,7 +581,7 @@ pub fn command(
         if recipe.shape == RecipeShape::Bar {
             return Err(SpecimenError::invalid(
                 "--diameter-m",
-                fmt_value(d),
+                fmt_number(d),
                 "no value with --shape bar (the bar's sides are bar_size_m of a --recipe file)",
             ));
         }
