@@ -10,6 +10,7 @@ pub mod bus;
 pub mod calibrate;
 pub mod engine;
 pub mod modes;
+pub mod output;
 pub mod progress;
 pub mod record;
 pub mod report;

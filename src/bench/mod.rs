@@ -741,7 +741,6 @@ pub fn stream_case(scene: &Scene, out: &Path) -> Result<String> {
 // ------------------------------------------------------------------------------------------------
 // the command
 
-pub mod output;
 pub mod peer;
 
 /// The cases of `sonofrag bench`; each prints its table and writes its CSV into `--out`.
@@ -821,9 +820,9 @@ pub enum BenchCommand {
     },
 }
 
-/// `--out`, checked (or created) before the work: [`output::prepare_dir`].
+/// `--out`, checked (or created) before the work: [`crate::output::prepare_dir`].
 fn prepare_out(out: &Path) -> Result<()> {
-    output::prepare_dir("--out", out).map_err(BenchError)
+    crate::output::prepare_dir("--out", out).map_err(BenchError)
 }
 
 fn load(path: &Path) -> Result<Scene> {

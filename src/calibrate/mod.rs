@@ -313,7 +313,7 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
     o.tension.validate()?;
     o.impact.validate()?;
     if let Some(path) = &o.out {
-        crate::bench::output::check_file("--out", path).map_err(CalibrateError::Output)?;
+        crate::output::check_file("--out", path).map_err(CalibrateError::Output)?;
     }
     let wall = std::time::Instant::now();
     let base = base_scene(o.scene.as_deref())?;

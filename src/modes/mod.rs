@@ -185,7 +185,7 @@ pub struct ModesRun {
 pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
     check_options(o)?;
     if let Some(dir) = &o.out_dir {
-        crate::bench::output::prepare_dir("--out", dir).map_err(ModesError::Output)?;
+        crate::output::prepare_dir("--out", dir).map_err(ModesError::Output)?;
     }
     let t0 = std::time::Instant::now();
     // Stages: load, assemble, factorise (or the dense solve), eigensolve, report.

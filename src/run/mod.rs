@@ -541,7 +541,7 @@ pub fn claim_out_dir(dir: &Path, force: bool) -> Result<(), RunError> {
     }
     let found = existing_outputs(dir);
     if found.is_empty() {
-        return create_out_dir(dir);
+        return crate::output::prepare_dir("--out", dir).map_err(RunError::Config);
     }
     if !force {
         let what = match &status {
@@ -590,29 +590,7 @@ pub fn claim_out_dir(dir: &Path, force: bool) -> Result<(), RunError> {
         // Fails, as meant, while the folder holds files that are not ours.
         let _ = std::fs::remove_dir(d);
     }
-    create_out_dir(dir)
-}
-
-/// Creates the output folder `dir`, or says why `--out` cannot be one.
-fn create_out_dir(dir: &Path) -> Result<(), RunError> {
-    let shown = dir.display();
-    if dir.exists() && !dir.is_dir() {
-        return Err(RunError::Config(format!(
-            "--out {shown}: is a file, expected a folder (or a path that does not exist)"
-        )));
-    }
-    std::fs::create_dir_all(dir).map_err(|e| {
-        // Name the part of the path that is in the way, if one is a file.
-        let file = dir.ancestors().skip(1).find(|a| !a.as_os_str().is_empty() && a.exists() && !a.is_dir());
-        RunError::Config(match file {
-            Some(f) => format!(
-                "--out {shown}: {} is a file, so no folder can be made under it (expected a folder, or a path that \
-                 does not exist)",
-                f.display()
-            ),
-            None => format!("--out {shown}: cannot create the folder: {e}"),
-        })
-    })
+    crate::output::prepare_dir("--out", dir).map_err(RunError::Config)
 }
 
 #[derive(Debug)]

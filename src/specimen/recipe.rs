@@ -594,7 +594,7 @@ pub fn command(
         }
         e => e,
     })?;
-    crate::bench::output::prepare_dir("--out", out).map_err(SpecimenError::Output)?;
+    crate::output::prepare_dir("--out", out).map_err(SpecimenError::Output)?;
     let r = build_and_write(out, &recipe, seed, progress)?;
     if !r.gas_and_collapse.collapse_came_to_rest {
         eprintln!(

@@ -1,6 +1,6 @@
-//! The output locations of the commands (`specimen`, `modes`, `calibrate`, `bench`), checked or
-//! created before any work, so that a run that took minutes never fails at the end on a path it
-//! could not write. Each error names the option as the user wrote it, the path and what is wrong.
+//! The output locations of the commands (`impact`, `replay`, `specimen`, `modes`, `calibrate`,
+//! `bench`), checked or created before any work, so that a run that took minutes never fails at
+//! the end on a path it could not write. Each error names the option as the user wrote it, the path and what is wrong.
 
 use std::path::Path;
 
@@ -44,7 +44,7 @@ fn ensure_folder(option: &str, shown: &Path, dir: &Path) -> Result<(), String> {
     }
     if let Some(file) = dir.ancestors().find(|a| !a.as_os_str().is_empty() && a.exists() && !a.is_dir()) {
         let what = if file == shown {
-            "exists and is not a folder".to_string()
+            "is a file: it exists and is not a folder".to_string()
         } else {
             format!("{} is a file, not a folder", file.display())
         };
