@@ -97,6 +97,11 @@ fn modes_of_small_systems_and_many_modes() {
     for (a, b) in fs.iter().zip(&fd) {
         assert!((a / b - 1.0).abs() < 1e-8, "sparse {a} against dense {b}");
     }
+    // Each report names the factorisation that ran: the dense path has no sparse factor.
+    let md = |d: &Path| std::fs::read_to_string(d.join("modes.md")).unwrap();
+    let (md_sparse, md_dense) = (md(&sparse), md(&dense));
+    assert!(md_sparse.contains("Cholesky factor"), "{md_sparse}");
+    assert!(md_dense.contains("dense path (306 DOF)") && !md_dense.contains("Cholesky factor"), "{md_dense}");
     fails_with(&["modes", s2.to_str().unwrap(), "--count", "301"], &["--count", "301", "at most 300"]);
 }
 
@@ -246,6 +251,33 @@ fn bench_bounds_and_exports() {
     // a loaded machine may still see one tick: either way the line must not read "0.000 ms".
     let cpu = so.lines().find(|l| l.starts_with("CPU time of all threads per step:")).expect("a CPU time line");
     assert!(cpu.contains("below the 10 ms clock resolution") || !cpu.contains(" 0.000 ms"), "{so}");
+}
+
+/// `bench threads` measures every count of its `--counts` list even though `run` passes the
+/// global `--threads 1`: the global option once replaced the list (both were named "threads").
+#[test]
+fn bench_threads_keeps_its_list_under_global_threads() {
+    let d = dir("bench-threads");
+    let s1 = ball("1e-3");
+    let sc = scene(&d, &s1);
+    let out = d.join("o");
+    let (code, _, se) = run(&[
+        "bench",
+        "threads",
+        "--scene",
+        sc.to_str().unwrap(),
+        "--counts",
+        "1,2,3",
+        "--steps",
+        "2",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{se}");
+    let csv = std::fs::read_to_string(out.join("threads.csv")).unwrap();
+    let counts: Vec<&str> = csv.lines().skip(1).map(|l| l.split(',').next().unwrap()).collect();
+    assert_eq!(counts, ["1", "2", "3"], "{csv}");
+    fails_with(&["bench", "threads", "--counts", "0", "--out", out.to_str().unwrap()], &["--counts", "0", "1 to 1024"]);
 }
 
 /// Defect 12: calibrate's errors name the command-line option.

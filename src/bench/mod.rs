@@ -599,7 +599,7 @@ pub fn threads_case(scene: &Scene, thread_counts: &[usize], steps: u64, out: &Pa
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(p)
             .build()
-            .map_err(|e| BenchError(format!("--threads {p}: {e}")))?;
+            .map_err(|e| BenchError(format!("--counts {p}: {e}")))?;
         let m = pool.install(|| run_steps(built(scene)?, steps, 20))?;
         let ms = m.wall_s * 1e3 / steps as f64;
         let cpu = cpu_ms_per_step(&m);
@@ -779,12 +779,15 @@ pub enum BenchCommand {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Cost per step on 1 and 2 threads, with Amdahl's extrapolation (threads.csv).
+    /// Cost per step on pools of each thread count (default 1 and 2), with Amdahl's
+    /// extrapolation (threads.csv). The list is `--counts`, not `--threads`: the global
+    /// `--threads` sizes the pool of every other command and would replace the list.
     Threads {
         #[arg(long, default_value = "scenes/default.toml")]
         scene: PathBuf,
+        /// Thread counts to measure, comma-separated, each 1 … 1024.
         #[arg(long, value_delimiter = ',', default_value = "1,2")]
-        threads: Vec<usize>,
+        counts: Vec<usize>,
         #[arg(long, default_value_t = 200)]
         steps: u64,
         #[arg(long)]
@@ -866,14 +869,14 @@ pub fn command(case: &BenchCommand) -> Result<String> {
             prepare_out(out)?;
             size_case(sizes, *steps, out)
         }
-        BenchCommand::Threads { scene, threads, steps, out } => {
+        BenchCommand::Threads { scene, counts, steps, out } => {
             positive("--steps", *steps)?;
-            if let Some(&bad) = threads.iter().find(|&&n| n == 0 || n > 1024) {
-                return Err(BenchError(format!("--threads: {bad}; allowed 1 to 1024")));
+            if let Some(&bad) = counts.iter().find(|&&n| n == 0 || n > 1024) {
+                return Err(BenchError(format!("--counts: {bad}; allowed 1 to 1024 threads")));
             }
             let scene = load(scene)?;
             prepare_out(out)?;
-            threads_case(&scene, threads, *steps, out)
+            threads_case(&scene, counts, *steps, out)
         }
         BenchCommand::Split { scene, steps, warm_up, out } => {
             positive("--steps", *steps)?;

@@ -227,9 +227,9 @@ pub struct Report {
     /// ‖K̃ − K̃ᵀ‖/‖K̃‖ of the beam law (0 for s = 6, the only prefactor `run` accepts).
     pub asymmetry: f64,
     pub shift_rad2_per_s2: f64,
-    /// Nonzeros of K's lower triangle and of its Cholesky factor.
+    /// Nonzeros of K's lower triangle and of its sparse Cholesky factor (`None`: the dense path).
     pub nnz_lower: usize,
-    pub factor_nnz: usize,
+    pub factor_nnz: Option<usize>,
     /// Eigenvalues of the modes taken as rigid-body modes \[rad²/s²].
     pub rigid_eigenvalues: Vec<f64>,
     pub rows: Vec<ModeRow>,
@@ -440,8 +440,8 @@ impl Report {
              bottom cap: {} particles ({:.3e} kg) within {:.3} mm of the lowest point\n\
              rigid-body modes: 6, deflated; their Rayleigh quotients |λ| ≤ {:.3e} rad²/s² (f ≤ {:.3e} Hz; \
              shift σ = {:.3e} rad²/s²; first elastic λ = {:.3e})\n\
-             nonzeros: K lower triangle {}, Cholesky factor {} (nested dissection)\n\
-             wall time: load {:.2} s, assemble {:.2} s, Cholesky {:.2} s, eigensolve {:.2} s, total {:.2} s\n",
+             {}\n\
+             wall time: load {:.2} s, assemble {:.2} s, {} {:.2} s, {} {:.2} s, total {:.2} s\n",
             self.specimen,
             self.particles,
             self.beams,
@@ -456,11 +456,19 @@ impl Report {
             self.rigid_max_frequency_hz(),
             self.shift_rad2_per_s2,
             self.rows.first().map_or(f64::NAN, |r| r.eigenvalue_rad2_per_s2),
-            self.nnz_lower,
-            self.factor_nnz,
+            match self.factor_nnz {
+                Some(f) =>
+                    format!("nonzeros: K lower triangle {}, Cholesky factor {f} (nested dissection)", self.nnz_lower),
+                None => format!(
+                    "dense path ({} DOF): K lower triangle {} nonzeros, shifted, inverted and deflated as a dense matrix",
+                    self.n_dof, self.nnz_lower
+                ),
+            },
             t.load_s,
             t.assemble_s,
+            if self.factor_nnz.is_some() { "Cholesky" } else { "dense inverse" },
             t.factor_s,
+            if self.factor_nnz.is_some() { "eigensolve" } else { "dense eigensolve" },
             t.eigensolve_s,
             t.total_s
         )

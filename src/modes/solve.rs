@@ -48,9 +48,10 @@ pub struct Eigen {
     /// Wall time of the Cholesky factorisation and of the eigensolve \[s].
     pub factor_time_s: f64,
     pub solve_time_s: f64,
-    /// Nonzeros of the lower triangle of K and of its Cholesky factor (the fill).
+    /// Nonzeros of the lower triangle of K, and of its sparse Cholesky factor (the fill);
+    /// `None` where the dense path solved the system.
     pub nnz_lower: usize,
-    pub factor_nnz: usize,
+    pub factor_nnz: Option<usize>,
 }
 
 /// Why the eigensolve failed.
@@ -293,7 +294,7 @@ struct Solved {
     shift: f64,
     factor_time_s: f64,
     solve_time_s: f64,
-    factor_nnz: usize,
+    factor_nnz: Option<usize>,
 }
 
 /// The end of both paths: Rayleigh–Ritz on the solver's basis, and the residual of each pair.
@@ -359,7 +360,7 @@ fn lowest_dense(system: &System, pos: &[Vec3], count: usize) -> Result<Eigen, So
     let u = evd.U();
     let g = guarded_count(n, count);
     let basis = Mat::<f64>::from_fn(n, g, |i, j| u[(i, n - 1 - j)]);
-    let solved = Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz: n * (n + 1) / 2 };
+    let solved = Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz: None };
     Ok(finish(system, &d, basis.as_ref(), count, solved))
 }
 
@@ -461,7 +462,7 @@ fn lowest_sparse(
     let solve_time_s = t1.elapsed().as_secs_f64();
 
     drop(mu);
-    let solved = Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz };
+    let solved = Solved { rigid_eigenvalues, shift, factor_time_s, solve_time_s, factor_nnz: Some(factor_nnz) };
     Ok(finish(system, &d, vecs.as_ref(), wanted, solved))
 }
 
