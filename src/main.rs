@@ -302,13 +302,18 @@ fn run_command(command: Command) -> ExitCode {
             }
         }
         Command::Impact { scene: scene_path, out, quiet, force, recorders } => {
-            let scene = match sonofrag::scene::Scene::load(&scene_path) {
+            let mut scene = match sonofrag::scene::Scene::load(&scene_path) {
                 Ok(s) => s,
                 Err(e) => {
                     eprintln!("error: {e}");
                     return ExitCode::FAILURE;
                 }
             };
+            // --no-analysis takes the stages out of the scene itself, so that validation does not
+            // ask for the frames and energy samples only they need (output.*_interval_steps = 0).
+            if recorders.no_analysis {
+                scene.output.recorders.retain(|r| *r != sonofrag::scene::Recorder::Analysis);
+            }
             let interrupt = Arc::new(AtomicBool::new(false));
             install_interrupt_handler(interrupt.clone());
             let options = sonofrag::run::RunOptions {

@@ -158,3 +158,39 @@ fn a_replay_runs_the_stages_the_recorded_scene_chose() {
     assert!(!r.status.success() && err.contains("--all-stages"), "{err}");
     assert!(untouched(&out2));
 }
+
+/// A scene without frames that keeps the default recorders (analysis among them) runs with
+/// `impact --no-analysis`, which it once refused; without the flag the refusal names it. Its
+/// recording keeps the user's scene, so a replay asks for the analysis and says how to skip it.
+#[test]
+fn no_analysis_lets_a_scene_without_frames_run() {
+    let dir = out_dir("replay-errors-no-analysis");
+    let scene = small_scene(&dir, "frame_interval_steps = 0");
+    let refused = dir.join("refused");
+    let r = Command::new(bin())
+        .args(["--threads", "1", "impact", "--quiet", "--scene"])
+        .arg(&scene)
+        .arg("--out")
+        .arg(&refused)
+        .output()
+        .unwrap();
+    let err = stderr(&r);
+    assert!(!r.status.success(), "{err}");
+    assert!(err.contains("output.frame_interval_steps") && err.contains("impact --no-analysis"), "{err}");
+    assert!(untouched(&refused));
+
+    let live = dir.join("live");
+    impact(&scene, &live, &["--no-analysis"]);
+    assert!(live.join("run.mcap").is_file());
+    let tables = parquet_files(&live.join("tables"));
+    assert!(
+        !tables.is_empty() && tables.iter().all(|t| !t.starts_with("fragment") && t != "analysis_summary.parquet"),
+        "{tables:?}"
+    );
+
+    let r = replay(&live.join("run.mcap"), &dir.join("rp"), &[]);
+    let err = stderr(&r);
+    assert!(!r.status.success() && err.contains("--no-analysis"), "{err}");
+    let r = replay(&live.join("run.mcap"), &dir.join("rp-2"), &["--no-analysis"]);
+    assert!(r.status.success(), "{}", stderr(&r));
+}

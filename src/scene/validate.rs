@@ -524,8 +524,8 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
                     format!("output.{name}_interval_steps"),
                     "0",
                     format!(
-                        "at least 1 while output.recorders lists \"analysis\" ({why}): set an interval, or \
-                         remove \"analysis\" from output.recorders"
+                        "at least 1 while output.recorders lists \"analysis\" ({why}): set an interval, \
+                         remove \"analysis\" from output.recorders, or run `impact --no-analysis`"
                     ),
                 ));
             }
