@@ -482,3 +482,21 @@ fn modes_schema_matches_the_schema_file() {
     let got: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     assert_eq!(got, want, "schemas/modes.json is stale: rerun with SONOFRAG_BLESS=1 and review the diff");
 }
+
+/// A ball built for 6 mm (specimens/reduced-6mm) is compared with the paper's material at 6 mm,
+/// the diameter its specimen file records, not with the paper's 16 mm sphere.
+#[test]
+fn the_paper_continuum_takes_the_balls_recipe_diameter() {
+    let root = env!("CARGO_MANIFEST_DIR");
+    let o = ModesOptions { count: 12, progress: false, ..ModesOptions::new(format!("{root}/specimens/reduced-6mm")) };
+    let r = sonofrag::modes::run(&o).unwrap().report;
+    let paper = &r.continua[0];
+    assert_eq!((paper.label, paper.continuum.diameter_m), ("paper", 6e-3));
+    // Lamb's frequencies scale as 1/D. The default 16 mm specimen's multiplets lie 19–33 % above
+    // its paper continuum (docs/decisions.md, "Eigenmodes"); against a 16 mm sphere this ball's
+    // lowest mode would be ≈ 16/6·1.2–1.3 ≈ 3.2–3.5 times the continuum's. [0.8, 1.6] tells the
+    // two apart and leaves room for the small ball's larger share of soft surface particles.
+    let lamb_lowest = paper.modes.iter().map(|m| paper.continuum.frequency_hz(m)).fold(f64::INFINITY, f64::min);
+    let ratio = r.rows[0].frequency_hz / lamb_lowest;
+    assert!((0.8..1.6).contains(&ratio), "lowest DEM mode / lowest Lamb mode at 6 mm = {ratio}");
+}

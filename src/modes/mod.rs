@@ -141,6 +141,9 @@ pub struct Loaded {
     pub built: crate::scene::BuiltScene,
     pub section: crate::engine::beam::BeamSection,
     pub scene: crate::scene::Scene,
+    /// The diameter a ball was built for (`recipe.diameter_m` of the specimen's build
+    /// parameters), `None` for a bar or a specimen whose file does not say \[m].
+    pub nominal_diameter_m: Option<f64>,
 }
 
 /// Loads the scene (or the paper's defaults) with its particles replaced by the specimen.
@@ -172,7 +175,12 @@ pub fn load(o: &ModesOptions) -> Result<Loaded, ModesError> {
     scene.interactions.beam_failure = false;
     let built = crate::scene::build(&scene).map_err(ModesError::Scene)?;
     let section = built.physics.beams.as_ref().map(|b| b.section).expect("beams are on");
-    Ok(Loaded { built, section, scene })
+    let meta = crate::specimen::file::read_specimen(&o.specimen_dir)
+        .map_err(|e| ModesError::invalid("SPECIMEN_DIR", o.specimen_dir.display(), e.to_string()))?
+        .meta;
+    let recipe = &meta.build_params["recipe"];
+    let nominal_diameter_m = (recipe["shape"] == "sphere").then(|| recipe["diameter_m"].as_f64()).flatten();
+    Ok(Loaded { built, section, scene, nominal_diameter_m })
 }
 
 /// What a run produced.

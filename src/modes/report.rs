@@ -32,6 +32,7 @@ pub const TORSIONAL_RADIAL_FRACTION: f64 = 0.1;
 pub const MULTIPLET_GAP: f64 = 0.02;
 
 /// The paper's continuum sphere (seed §3: "E = 7.4 GPa, ρ = 1920 kg/m³, ν = 0.2", D = 16 mm).
+/// A ball built for another diameter is compared with the paper's material at that diameter.
 pub const PAPER_CONTINUUM: Continuum =
     Continuum { youngs_modulus_pa: 7.4e9, poisson_ratio: 0.2, density_kg_per_m3: 1920.0, diameter_m: 16e-3 };
 
@@ -81,7 +82,7 @@ pub const LAMB: TableSpec = TableSpec {
             "continuum",
             Utf8,
             "",
-            "paper (E 7.4 GPa, nu 0.2, rho 1920 kg/m^3, D 16 mm) or measured (the given E, nu; the specimen's D and mass / ball volume)",
+            "paper (E 7.4 GPa, nu 0.2, rho 1920 kg/m^3; D the ball's recipe diameter, 16 mm for a specimen whose file names none) or measured (the given E, nu; the specimen's D and mass / ball volume)",
         ),
         ("youngs_modulus_pa", F64, "Pa", "E"),
         ("poisson_ratio", F64, "1", "nu"),
@@ -280,7 +281,11 @@ impl Report {
         let diameter_m =
             2.0 * p.pos.iter().zip(&p.radius).map(|(x, r)| (x - geometry.centre).norm() + r).fold(0.0, f64::max);
         let volume = std::f64::consts::PI * diameter_m.powi(3) / 6.0;
-        let mut continua = vec![ContinuumModes::new("paper", PAPER_CONTINUUM)];
+        let paper = Continuum {
+            diameter_m: loaded.nominal_diameter_m.unwrap_or(PAPER_CONTINUUM.diameter_m),
+            ..PAPER_CONTINUUM
+        };
+        let mut continua = vec![ContinuumModes::new("paper", paper)];
         if let Some((e, nu)) = o.measured_elastic {
             continua.push(ContinuumModes::new(
                 "measured",
