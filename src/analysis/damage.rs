@@ -339,21 +339,23 @@ pub struct FrontPoint {
     pub mean_height_m: f64,
 }
 
-/// Damage front: for each evaluation time t, the failures in the sliding window (t − w, t] and
-/// their maximum and mean height above the plate. `failure_time_s[b]` may be NaN for beams that
-/// never failed (the engine's convention), and those are skipped; heights are z_mid − z_plate of
-/// each failure \[m]. Cost O(F log F + Σ window sizes).
+/// Damage front: for each window (start, end], the failures with time in it and their maximum
+/// and mean height above the plate, reported at t = end. Windows are given by their edges, so
+/// that consecutive windows sharing an edge partition the failures exactly (an edge recomputed
+/// as t − w would differ from the previous window's t in the last bit and count a failure on it
+/// twice). `failure_time_s[b]` may be NaN for beams that never failed (the engine's convention),
+/// and those are skipped; heights are z_mid − z_plate of each failure \[m]. Cost
+/// O(F log F + Σ window sizes).
 pub fn damage_front(
     failure_time_s: &[f64],
     failure_height_m: &[f64],
-    window_s: f64,
-    eval_time_s: &[f64],
+    windows_s: &[(f64, f64)],
 ) -> Result<Vec<FrontPoint>> {
     if failure_time_s.len() != failure_height_m.len() {
         bail!("damage_front: {} times for {} heights", failure_time_s.len(), failure_height_m.len());
     }
-    if !(window_s > 0.0 && window_s.is_finite()) {
-        bail!("damage_front: window_s = {window_s} must be finite and > 0");
+    if let Some(&(a, b)) = windows_s.iter().find(|(a, b)| !(a.is_finite() && b.is_finite() && a < b)) {
+        bail!("damage_front: window ({a}, {b}] must have finite edges, start < end");
     }
     let mut ev: Vec<(f64, f64)> =
         failure_time_s.iter().zip(failure_height_m).filter(|(t, _)| !t.is_nan()).map(|(&t, &h)| (t, h)).collect();
@@ -361,10 +363,10 @@ pub fn damage_front(
         bail!("damage_front: infinite time or non-finite height");
     }
     ev.sort_by(|a, b| a.0.total_cmp(&b.0));
-    Ok(eval_time_s
+    Ok(windows_s
         .iter()
-        .map(|&t| {
-            let lo = ev.partition_point(|e| e.0 <= t - window_s);
+        .map(|&(start, t)| {
+            let lo = ev.partition_point(|e| e.0 <= start);
             let hi = ev.partition_point(|e| e.0 <= t);
             let w = &ev[lo..hi.max(lo)];
             let (max, sum) = w.iter().fold((f64::NEG_INFINITY, 0.0), |(m, s), e| (m.max(e.1), s + e.1));
@@ -543,7 +545,8 @@ mod tests {
         // failed) is skipped.
         let t = [3e-6, 1e-6, 5e-6, 2e-6, f64::NAN, 4e-6];
         let h = [2e-3, 1e-3, 4e-3, 3e-3, 9.0, 5e-3];
-        let f = damage_front(&t, &h, 1.5e-6, &[2e-6, 4e-6, 5e-6, 6e-6, 1e-4]).unwrap();
+        let sliding = |w: f64, ends: &[f64]| ends.iter().map(|&e| (e - w, e)).collect::<Vec<_>>();
+        let f = damage_front(&t, &h, &sliding(1.5e-6, &[2e-6, 4e-6, 5e-6, 6e-6, 1e-4])).unwrap();
         let got: Vec<(usize, f64, f64)> = f.iter().map(|p| (p.n_failures, p.max_height_m, p.mean_height_m)).collect();
         // Exact decimals of sums of two or one numbers: 1e-15 absolute on mm-sized values.
         let want = [(2, 3e-3, 2e-3), (2, 5e-3, 3.5e-3), (2, 5e-3, 4.5e-3), (1, 4e-3, 4e-3)];
@@ -564,10 +567,18 @@ mod tests {
             .map(|(i, &t)| if i % 4 == 0 { 400.0 * t } else { 400.0 * t * rng.random::<f64>() })
             .collect();
         let eval: Vec<f64> = (1..20).map(|k| k as f64 * 1e-6).collect();
-        for p in damage_front(&times, &heights, 2e-7, &eval).unwrap() {
+        for p in damage_front(&times, &heights, &sliding(2e-7, &eval)).unwrap() {
             assert!((p.max_height_m - 400.0 * p.time_s).abs() <= 400.0 * 4e-8 + 1e-12, "{p:?}");
         }
-        assert!(damage_front(&t, &h[..2], 1e-6, &[0.0]).is_err());
-        assert!(damage_front(&t, &h, 0.0, &[0.0]).is_err());
+        assert!(damage_front(&t, &h[..2], &[(0.0, 1e-6)]).is_err());
+        assert!(damage_front(&t, &h, &[(0.0, 0.0)]).is_err());
+        // Failures on the shared edges of consecutive windows are counted once: steps of 3 ns
+        // put failures at exactly 3000·Δt and 4000·Δt, which k·1 µs misses in the last bit.
+        let dt = 3e-9;
+        let on_edges: Vec<f64> = [1000u32, 3000, 3001, 4000, 20_000].iter().map(|&s| f64::from(s) * dt).collect();
+        let mut windows: Vec<(f64, f64)> = (0..60).map(|k| (f64::from(k) * 1e-6, f64::from(k + 1) * 1e-6)).collect();
+        windows[59].1 = windows[59].1.max(20_000.0 * dt);
+        let f = damage_front(&on_edges, &[1e-3; 5], &windows).unwrap();
+        assert_eq!(f.iter().map(|p| p.n_failures).sum::<usize>(), 5, "{f:?}");
     }
 }

@@ -265,10 +265,9 @@ impl DamageStage {
 
         // Damage front.
         let fw = o.front_window_s;
-        let n_eval = window_count(t_end, fw, MAX_TABLE_ROWS).unwrap_or(1) as usize;
-        let eval: Vec<f64> = (1..=n_eval).map(|k| k as f64 * fw).collect();
+        let n_front = window_count(t_end, fw, MAX_TABLE_ROWS).unwrap_or(1) as usize;
         let heights: Vec<f64> = self.breaks.iter().map(|b| b.height_m).collect();
-        let front = damage_front(&times, &heights, fw, &eval)?;
+        let front = damage_front(&times, &heights, &front_windows(n_front, fw, t_end))?;
         let mut t = Table::create(&self.dir, &tables::DAMAGE_FRONT)?;
         for p in &front {
             t.push(&[
@@ -302,6 +301,17 @@ impl DamageStage {
 
 super::impl_stage!(DamageStage, "analysis-damage");
 
+/// The damage front's `n` consecutive windows (k·w, (k+1)·w]: each edge is one expression, so
+/// neighbours share it bit for bit, and the last ends at the run's end `t_end_s` if that lies in
+/// the rounding sliver past n·w (`window_count`), so no window reaches past the run.
+fn front_windows(n: usize, w: f64, t_end_s: f64) -> Vec<(f64, f64)> {
+    let mut windows: Vec<(f64, f64)> = (0..n).map(|k| (k as f64 * w, (k + 1) as f64 * w)).collect();
+    if let Some(last) = windows.last_mut() {
+        last.1 = last.1.max(t_end_s);
+    }
+    windows
+}
+
 /// One bin of damage maps pooled over realizations.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PooledDamageBin {
@@ -322,7 +332,7 @@ impl PooledDamageBin {
 /// runs of one parameter set, summed bin by bin. Bins are fixed by each run's specimen radius
 /// (see the stage), so realizations of one specimen share them; tables with a different bin
 /// layout are an error. In SQL the same is
-/// `SELECT r_bin, h_bin, sum(broken_beams) / sum(initial_beams) FROM 'sweep/*/tables/damage_map.parquet' GROUP BY ALL`.
+/// `SELECT r_bin, h_bin, sum(broken_beams) / sum(initial_beams) FROM 'OUT/runs/*/*/tables/damage_map.parquet' GROUP BY ALL`.
 pub fn pool_damage_maps(paths: &[std::path::PathBuf]) -> Result<Vec<PooledDamageBin>> {
     use arrow::array::{Array, UInt32Array, UInt64Array};
     use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -418,6 +428,24 @@ mod tests {
         let out = stage.close();
         let _ = std::fs::remove_dir_all(&dir);
         out
+    }
+
+    /// A 60 µs run of 3 ns steps with 1 µs front windows: 60 windows (not the 61 that
+    /// ceil(60.000000000000007) once gave, the last one past the run), each edge shared bit for
+    /// bit with the next, the last ending at the run's end; breaks on the edges (steps 3000 and
+    /// 4000) and at the very end are each counted once.
+    #[test]
+    fn front_windows_partition_the_run() {
+        let dt = 3e-9;
+        let t_end = 20_000.0 * dt;
+        let n = window_count(t_end, 1e-6, MAX_TABLE_ROWS).unwrap() as usize;
+        let w = front_windows(n, 1e-6, t_end);
+        assert_eq!(w.len(), 60);
+        assert!(w.windows(2).all(|p| p[0].1.to_bits() == p[1].0.to_bits()));
+        assert_eq!((w[0].0, w[59].1), (0.0, t_end));
+        let times: Vec<f64> = [1u32, 3000, 3001, 4000, 19_999, 20_000].iter().map(|&s| f64::from(s) * dt).collect();
+        let front = damage_front(&times, &[1e-3; 6], &w).unwrap();
+        assert_eq!(front.iter().map(|p| p.n_failures).sum::<usize>(), 6);
     }
 
     /// A window of 1e-300 s over a 1 µs run once overflowed an allocation (front) or looped for

@@ -177,9 +177,14 @@ impl Default for AnalysisOptions {
 pub const MAX_TABLE_ROWS: u64 = 1_000_000;
 
 /// Windows of `window_s` covering `duration_s` (at least one), or `None` beyond `max`: the count
-/// is taken in f64 first, so a tiny window can neither overflow nor ask for a huge loop.
+/// is taken in f64 first, so a tiny window can neither overflow nor ask for a huge loop. A
+/// duration that is a whole number of windows up to rounding (60 µs / 1 µs = 60.000000000000007)
+/// is that many windows, not one more past the end of the run; the last window then also takes
+/// what lies in the rounding sliver after n·window_s.
 pub fn window_count(duration_s: f64, window_s: f64, max: u64) -> Option<u64> {
-    let n = (duration_s / window_s).ceil().max(1.0);
+    let r = duration_s / window_s;
+    let n = if (r - r.round()).abs() <= 1e-9 * r.round() { r.round() } else { r.ceil() };
+    let n = n.max(1.0);
     (n <= max as f64).then_some(n as u64)
 }
 
@@ -634,6 +639,11 @@ mod option_tests {
     #[test]
     fn windows_are_counted_and_bounded() {
         assert_eq!(window_count(1.0, 0.25, 100), Some(4));
+        // Whole numbers of windows up to rounding, either side, are not one window more.
+        assert_eq!(window_count(20_000.0 * 3e-9, 1e-6, 100), Some(60));
+        assert_eq!(window_count(6e-5, 1e-6, 100), Some(60));
+        assert_eq!(window_count(6e-5, 2e-6, 100), Some(30));
+        assert_eq!(window_count(6.1e-5, 2e-6, 100), Some(31));
         assert_eq!(window_count(1.0, 0.25, 3), None);
         assert_eq!(window_count(0.0, 2e-6, 100), Some(1));
         assert_eq!(window_count(1e-6, 1e-300, u64::MAX), None);
