@@ -546,6 +546,11 @@ fn mass_tables_fit_a_sampled_astrom_distribution_from_the_default_start() {
     assert_eq!(edges, hist.bins.edges);
     assert_eq!(md[tables::meta::NORMALISATION], "per_realization");
     assert_eq!(md[tables::meta::NORMALISER], "40.0");
+    // And as the file's own key–value pairs, for readers that do not decode the Arrow schema.
+    let pairs = b.metadata().file_metadata().key_value_metadata().cloned().unwrap_or_default();
+    let kv = |key: &str| pairs.iter().find(|p| p.key == key).and_then(|p| p.value.clone());
+    assert_eq!(kv(tables::meta::BIN_EDGES), Some(md[tables::meta::BIN_EDGES].clone()));
+    assert_eq!(kv("sonofrag.column.m_lo.unit"), Some("1".into()));
 }
 
 #[test]

@@ -122,6 +122,18 @@ fn live_run_to_mcap_and_parquet_then_replay_gives_identical_messages() {
         schema.field_with_name("wz_rad_per_s").unwrap().metadata().get("unit").map(String::as_str),
         Some("rad/s")
     );
+    // The same metadata as the file's own key–value pairs, which non-Arrow readers (DuckDB's
+    // parquet_kv_metadata) list: the embedded Arrow schema alone hides it from them.
+    let kv = |t: &str, key: &str| {
+        let r =
+            SerializedFileReader::new(std::fs::File::open(dir.join("tables").join(format!("{t}.parquet"))).unwrap())
+                .unwrap();
+        let pairs = r.metadata().file_metadata().key_value_metadata().cloned().unwrap_or_default();
+        pairs.into_iter().find(|p| p.key == key).and_then(|p| p.value)
+    };
+    assert_eq!(kv("frames", "sonofrag.column.x_m.unit").as_deref(), Some("m"));
+    assert_eq!(kv("energies", "sonofrag.table").as_deref(), Some("energies"));
+    assert!(kv("breaks", "sonofrag.column.time_s.description").is_some_and(|d| !d.is_empty()));
     let batches: Vec<_> = builder.build().unwrap().collect::<Result<_, _>>().unwrap();
     let last = batches.last().unwrap();
     let z = last.column_by_name("z_m").unwrap().as_any().downcast_ref::<arrow::array::Float64Array>().unwrap();

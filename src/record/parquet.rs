@@ -3,7 +3,7 @@
 //! checks against [`TABLES`].
 //!
 //! One folder per run holds `frames.parquet`, `breaks.parquet`, `energies.parquet`,
-//! `target.parquet` and `summary.parquet`, so one glob (`sweep/*/energies.parquet`) reads a sweep.
+//! `target.parquet` and `summary.parquet`, so one glob (`OUT/runs/*/*/tables/energies.parquet`) reads a sweep.
 //! Each file is written as `<name>.tmp` and renamed on finish.
 
 use std::collections::HashMap;
@@ -16,6 +16,7 @@ use arrow::datatypes::{DataType, Field, Schema, SchemaRef};
 use arrow::record_batch::RecordBatch;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, ZstdLevel};
+use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 
 use super::{RecordError, temporary_path};
@@ -230,22 +231,7 @@ const BATCH_ROWS: usize = 65_536;
 
 impl Table {
     pub fn create(dir: &Path, spec: &TableSpec) -> Result<Self, RecordError> {
-        let path = dir.join(format!("{}.parquet", spec.name));
-        let tmp = temporary_path(&path);
-        let schema = arrow_schema(spec);
-        let props = WriterProperties::builder().set_compression(Compression::ZSTD(ZstdLevel::try_new(3)?)).build();
-        let writer = ArrowWriter::try_new(File::create(&tmp)?, schema.clone(), Some(props))?;
-        let cols = spec
-            .columns
-            .iter()
-            .map(|c| match c.1 {
-                U32 => Col::U32(Vec::new()),
-                U64 => Col::U64(Vec::new()),
-                F64 => Col::F64(Vec::new()),
-                Utf8 | OptUtf8 => Col::Str(Vec::new()),
-            })
-            .collect();
-        Ok(Self { path, tmp, schema, cols, rows: 0, writer })
+        Self::create_with_metadata(dir, spec, &[])
     }
 
     pub fn push(&mut self, row: &[Cell]) -> Result<(), RecordError> {
@@ -301,19 +287,47 @@ impl Table {
     /// edges, normalisation, fit settings of an analysis table). Keys must not collide with the
     /// `sonofrag.table`/`sonofrag.row`/`sonofrag.format_version` keys of [`arrow_schema`].
     pub fn create_with_metadata(dir: &Path, spec: &TableSpec, extra: &[(&str, String)]) -> Result<Self, RecordError> {
-        let Self { path, tmp, schema, cols, rows, writer } = Self::create(dir, spec)?;
-        drop(writer); // closes the file handle; the table is rewritten from scratch below
-        let mut md = schema.metadata().clone();
+        let path = dir.join(format!("{}.parquet", spec.name));
+        let tmp = temporary_path(&path);
+        let base = arrow_schema(spec);
+        let mut md = base.metadata().clone();
         for (k, v) in extra {
             if md.insert(k.to_string(), v.clone()).is_some() {
                 return Err(RecordError::Format(format!("parquet: metadata key {k} is reserved")));
             }
         }
-        let schema: SchemaRef = Arc::new(Schema::new(schema.fields().clone()).with_metadata(md));
-        let props = WriterProperties::builder().set_compression(Compression::ZSTD(ZstdLevel::try_new(3)?)).build();
-        let writer = ArrowWriter::try_new(File::create(&tmp)?, schema.clone(), Some(props))?;
-        Ok(Self { path, tmp, schema, cols, rows, writer })
+        let schema: SchemaRef = Arc::new(Schema::new(base.fields().clone()).with_metadata(md));
+        let writer = ArrowWriter::try_new(File::create(&tmp)?, schema.clone(), Some(writer_properties(&schema)?))?;
+        let cols = spec
+            .columns
+            .iter()
+            .map(|c| match c.1 {
+                U32 => Col::U32(Vec::new()),
+                U64 => Col::U64(Vec::new()),
+                F64 => Col::F64(Vec::new()),
+                Utf8 | OptUtf8 => Col::Str(Vec::new()),
+            })
+            .collect();
+        Ok(Self { path, tmp, schema, cols, rows: 0, writer })
     }
+}
+
+/// zstd, and the schema's table and column metadata repeated as the file's own key–value pairs
+/// (`sonofrag.table`, …, and `sonofrag.column.<name>.unit` / `.description`): the embedded Arrow
+/// schema carries them too, but only Arrow readers decode it, while DuckDB's
+/// `parquet_kv_metadata` and `parquet-tools` list the file's pairs. Sorted by key, so that the
+/// file's bytes do not depend on a hash map's order (replay writes byte-identical tables).
+fn writer_properties(schema: &Schema) -> Result<WriterProperties, RecordError> {
+    let mut pairs: Vec<(String, String)> = schema.metadata().iter().map(|(k, v)| (k.clone(), v.clone())).collect();
+    for f in schema.fields() {
+        pairs.extend(f.metadata().iter().map(|(k, v)| (format!("sonofrag.column.{}.{k}", f.name()), v.clone())));
+    }
+    pairs.sort();
+    let kv = pairs.into_iter().map(|(k, v)| KeyValue::new(k, v)).collect();
+    Ok(WriterProperties::builder()
+        .set_compression(Compression::ZSTD(ZstdLevel::try_new(3)?))
+        .set_key_value_metadata(Some(kv))
+        .build())
 }
 
 /// The Parquet recorder stage.
