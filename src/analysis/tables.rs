@@ -98,7 +98,12 @@ pub const ASTROM_FIT: TableSpec = TableSpec {
     row: "one fit of F(m) = A[(1-b) m^-tau exp(-m/m0) + b exp(-m/m1)] (seed Eq. 1)",
     columns: &[
         ("fit", Utf8, "", "tau_fixed (tau = 5/3) or tau_free"),
-        ("status", Utf8, "", "ok, or why the fit failed (then every value is NaN)"),
+        (
+            "status",
+            Utf8,
+            "",
+            "ok, or why the fit failed (then every float is NaN and dof, bins_used, iterations are 0)",
+        ),
         ("amplitude", F64, "1", "A, in the units of density"),
         (
             "amplitude_sigma",
@@ -116,7 +121,7 @@ pub const ASTROM_FIT: TableSpec = TableSpec {
         ("m1_sigma", F64, "1", "1 sigma of m1"),
         ("chi2", F64, "1", "Pearson chi-square over the bins used"),
         ("dof", U64, "1", "bins used - free parameters"),
-        ("bins_used", U64, "1", "bins inside the fit range"),
+        ("bins_used", U64, "1", "populated bins inside the fit range, which the fit used (0 if it failed)"),
         ("iterations", U64, "1", "Levenberg-Marquardt iterations of the last pass"),
     ],
 };
@@ -135,7 +140,7 @@ pub const Q3_WEIBULL_FIT: TableSpec = TableSpec {
     name: "q3_weibull_fit",
     row: "the fit Q3(s) = 1 - exp[-(s/s_c)^k_s] (model.md §8)",
     columns: &[
-        ("status", Utf8, "", "ok, or why the fit failed (then every value is NaN)"),
+        ("status", Utf8, "", "ok, or why the fit failed (then every float is NaN and points is 0)"),
         ("s_min", F64, "1", "smallest size fitted"),
         ("s_c", F64, "1", "scale s_c"),
         ("s_c_sigma", F64, "1", "1 sigma of s_c (residual-scaled, indicative)"),
@@ -238,7 +243,7 @@ pub const ENERGY_PARTITION: TableSpec = TableSpec {
             "component",
             Utf8,
             "",
-            "initial_mechanical, plate_work, external_work (sources); final_kinetic, final_elastic, the dissipation channels, balance_drift (sinks)",
+            "initial_mechanical, plate_work, external_work (sources); final_kinetic, final_elastic, the dissipation channels, unaccounted (sinks; unaccounted = sources - the other sinks = -balance_drift_j of energy_balance, so the sinks add up to the sources)",
         ),
         ("side", Utf8, "", "source or sink"),
         ("energy_j", F64, "J", "energy"),

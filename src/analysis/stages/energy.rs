@@ -110,8 +110,9 @@ impl EnergyStage {
                 last.background_damping_dissipated_j - first.background_damping_dissipated_j,
             ),
             ("breakage", "sink", last.breakage_dissipated_j - first.breakage_dissipated_j),
-            // Sinks + (−drift) = sources: the drift closes the books.
-            ("balance_drift", "sink", -drift),
+            // Sinks + (−drift) = sources: the energy the books lack closes them. It is named apart
+            // from `balance_drift_j` (energy_balance, analysis_summary), whose sign it reverses.
+            ("unaccounted", "sink", -drift),
         ];
         let mut t = Table::create(&self.dir, &tables::ENERGY_PARTITION)?;
         for (name, side, v) in rows {
