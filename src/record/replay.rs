@@ -210,6 +210,9 @@ pub struct Contents {
     pub run_start: Option<RunStart>,
     /// The last `RunEnd.reason`; `None` when the recording has none (a killed run).
     pub end_reason: Option<String>,
+    /// Frames and energy samples among the messages: the analysis stages need both.
+    pub frames: u64,
+    pub energy_samples: u64,
 }
 
 /// Reads a recording through before a replay writes anything, decoding every message and
@@ -231,6 +234,8 @@ pub fn check(path: &Path, partial: bool) -> Result<Contents, RecordError> {
                 match decode(topic, data)? {
                     Message::RunStart(s) if contents.run_start.is_none() => contents.run_start = Some((*s).clone()),
                     Message::RunEnd(e) => contents.end_reason = Some(e.reason.clone()),
+                    Message::Frame(_) => contents.frames += 1,
+                    Message::EnergySample(_) => contents.energy_samples += 1,
                     _ => {}
                 }
                 contents.messages += 1;

@@ -1124,6 +1124,8 @@ pub struct ReplaySummary {
     pub stage_faults: Vec<String>,
     /// `RunEnd.reason` of the recording, `None` when it has no `RunEnd` (a killed run).
     pub end_reason: Option<String>,
+    /// Stages the recorded scene chose that the recording cannot feed, and why.
+    pub notes: Vec<String>,
 }
 
 /// Feeds the recording `recording` into the stages of `selection` writing into `out_dir` (its
@@ -1151,7 +1153,7 @@ pub fn replay(
         )));
     }
     let contents = crate::record::replay::check(recording, partial).map_err(|e| RunError::Config(e.to_string()))?;
-    let selection = replay_selection(recording, &contents, selection, all_stages)?;
+    let (selection, notes) = replay_selection(recording, &contents, selection, all_stages)?;
     check_selection(&selection)?;
     claim_out_dir(out_dir, force)?;
     let (source, recovered) = if partial {
@@ -1185,6 +1187,7 @@ pub fn replay(
         recovered,
         stage_faults: report.faults(),
         end_reason: contents.end_reason,
+        notes,
     })
 }
 
@@ -1196,9 +1199,10 @@ fn replay_selection(
     contents: &crate::record::replay::Contents,
     selection: &OutputSelection,
     all_stages: bool,
-) -> Result<OutputSelection, RunError> {
+) -> Result<(OutputSelection, Vec<String>), RunError> {
     let mut selection = OutputSelection { mcap: false, ..selection.clone() };
-    let Some(start) = &contents.run_start else { return Ok(selection) };
+    let mut notes = Vec::new();
+    let Some(start) = &contents.run_start else { return Ok((selection, notes)) };
     let scene: Scene = toml::from_str(&start.scene_toml)
         .map_err(|e| RunError::Config(format!("{}: the recorded scene does not parse: {e}", recording.display())))?;
     let recorded = OutputSelection::from_scene(&scene);
@@ -1208,6 +1212,17 @@ fn replay_selection(
         if recorded.analysis.is_none() {
             selection.analysis = None;
         }
+    }
+    // A run made with `impact --no-analysis` and no frames or energy samples (an interval of 0
+    // steps) cannot feed the analysis stages its scene lists: left out, and said; --all-stages
+    // still runs them, and they fail naming --no-analysis.
+    if !all_stages && selection.analysis.is_some() && (contents.frames == 0 || contents.energy_samples == 0) {
+        selection.analysis = None;
+        notes.push(format!(
+            "the analysis stages are left out: they need frames and energy samples, and the recording holds {} \
+             frames and {} energy samples",
+            contents.frames, contents.energy_samples
+        ));
     }
     if selection.analysis.is_some() {
         selection.analysis = Some(scene.analysis);
@@ -1220,7 +1235,7 @@ fn replay_selection(
             serde_json::to_string(&scene.output.recorders).unwrap_or_default()
         )));
     }
-    Ok(selection)
+    Ok((selection, notes))
 }
 
 fn same_file(a: &Path, b: &Path) -> bool {
