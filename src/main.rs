@@ -27,7 +27,8 @@ struct RecorderFlags {
     /// Do not write run.mcap (impact only: replay never rewrites its input).
     #[arg(long)]
     no_mcap: bool,
-    /// Do not write tables/*.parquet.
+    /// Do not write the recorder's tables (tables/frames, breaks, energies, target and
+    /// summary.parquet); the analysis tables beside them are --no-analysis.
     #[arg(long)]
     no_parquet: bool,
     /// Do not write run.rrd (contradicts --spawn and --connect, which stream the same view).
@@ -85,7 +86,8 @@ enum Command {
         recorders: RecorderFlags,
     },
     /// Continue a killed or interrupted impact run in DIR from its last checkpoint
-    /// (checkpoint.bin): the results equal those of a run never stopped, bit for bit.
+    /// (checkpoint.bin): the results equal those of a run never stopped, bit for bit (all but
+    /// summary.parquet's wall-clock backpressure_wait_s).
     Resume {
         /// The run's output folder (the --out of `sonofrag impact`).
         dir: PathBuf,
@@ -324,26 +326,36 @@ fn run_command(command: Command) -> ExitCode {
                 interrupt: Some(interrupt),
                 force,
             };
-            finish_run(sonofrag::run::run(&scene, &options))
+            finish_run(&out, sonofrag::run::run(&scene, &options))
         }
         Command::Resume { dir, quiet } => {
             let interrupt = Arc::new(AtomicBool::new(false));
             install_interrupt_handler(interrupt.clone());
             let options =
                 sonofrag::run::RunOptions { progress: !quiet, interrupt: Some(interrupt), ..Default::default() };
-            finish_run(sonofrag::run::resume(&dir, &options))
+            finish_run(&dir, sonofrag::run::resume(&dir, &options))
         }
         Command::Replay { recording, out, partial, force, all_stages, recorders } => {
+            if recorders.no_mcap {
+                eprintln!(
+                    "error: --no-mcap: a replay never writes run.mcap (it reads one; --partial writes the recovered \
+                     file, which is its input); leave the flag out"
+                );
+                return ExitCode::FAILURE;
+            }
             let selection = recorders.apply(sonofrag::run::OutputSelection::default());
             match sonofrag::run::replay(&recording, &out, &selection, all_stages, partial, force) {
                 Ok(r) => {
-                    println!(
+                    for n in &r.notes {
+                        eprintln!("note: {n}");
+                    }
+                    sonofrag::outln!(
                         "{}: {} messages replayed (run end: {})",
                         recording.display(),
                         r.messages,
                         r.end_reason.as_deref().unwrap_or("none recorded: the run was killed")
                     );
-                    print!("outputs:\n{}", sonofrag::run::open_hints(&r.files));
+                    sonofrag::out!("outputs:\n{}", sonofrag::run::open_hints(&r.files));
                     for f in &r.stage_faults {
                         eprintln!("error: stage {f}");
                     }
@@ -392,7 +404,7 @@ fn run_command(command: Command) -> ExitCode {
                 };
                 return match sonofrag::sweep::slurm::write_job(&plan, &file, &out, &options) {
                     Ok(job) => {
-                        println!(
+                        sonofrag::outln!(
                             "{}: {} array tasks ({} runs) written to {}\n  submit: bash {}\n  \
                              (or: sbatch {}, then sonofrag aggregate {})",
                             file.display(),
@@ -424,7 +436,7 @@ fn run_command(command: Command) -> ExitCode {
                 };
                 match sonofrag::sweep::run_sweep(&plan, &out, &options) {
                     Ok(r) => {
-                        println!(
+                        sonofrag::outln!(
                             "{}: {} points, {} runs: {} done now ({} continued from a checkpoint), {} already finished, {} failed, {} unfinished removed; {:.1} s",
                             file.display(),
                             plan.points.len(),
@@ -487,9 +499,9 @@ fn run_command(command: Command) -> ExitCode {
             let out = out.unwrap_or_else(|| dirs[0].join("report"));
             match sonofrag::report::report_with(&dirs, &out, &sonofrag::report::ReportOptions { modes }) {
                 Ok(r) => {
-                    println!("report: {} ({} figure files)", r.markdown.display(), r.figures.len());
+                    sonofrag::outln!("report: {} ({} figure files)", r.markdown.display(), r.figures.len());
                     for s in &r.skipped {
-                        println!("skipped: {s}");
+                        sonofrag::outln!("skipped: {s}");
                     }
                     ExitCode::SUCCESS
                 }
@@ -501,7 +513,7 @@ fn run_command(command: Command) -> ExitCode {
         }
         Command::Bench { case } => match sonofrag::bench::command(&case) {
             Ok(table) => {
-                print!("{table}");
+                sonofrag::out!("{table}");
                 ExitCode::SUCCESS
             }
             Err(e) => {
@@ -516,7 +528,7 @@ fn run_command(command: Command) -> ExitCode {
                         .specimen_hash
                         .map(|h| format!(", specimen_hash = \"{}\"", sonofrag::specimen::file::hash_string(h)))
                         .unwrap_or_default();
-                    println!(
+                    sonofrag::outln!(
                         "{}: ok ({} particles, {} beams, critical time step {:.3e} s{hash})",
                         scene.display(),
                         built.particles.len(),
@@ -557,9 +569,9 @@ fn run_command(command: Command) -> ExitCode {
             };
             match sonofrag::modes::run(&options) {
                 Ok(r) => {
-                    print!("{}\n{}{}", r.report.header(), r.report.mode_table(), r.report.comparison_table());
+                    sonofrag::out!("{}\n{}{}", r.report.header(), r.report.mode_table(), r.report.comparison_table());
                     for f in &r.files {
-                        println!("wrote {}", f.display());
+                        sonofrag::outln!("wrote {}", f.display());
                     }
                     ExitCode::SUCCESS
                 }
@@ -598,9 +610,9 @@ fn run_command(command: Command) -> ExitCode {
             };
             match calibrate(&options) {
                 Ok(report) => {
-                    print!("{}", report.table());
+                    sonofrag::out!("{}", report.table());
                     if let Some(out) = out {
-                        println!("report in {}", out.display());
+                        sonofrag::outln!("report in {}", out.display());
                     }
                     ExitCode::SUCCESS
                 }
@@ -617,9 +629,9 @@ fn run_command(command: Command) -> ExitCode {
 fn print_aggregate(plan: &sonofrag::sweep::Plan, out: &std::path::Path) -> bool {
     match sonofrag::sweep::aggregate::aggregate(plan, out) {
         Ok(a) => {
-            println!("aggregate: {} files, {}", a.files.len(), a.files[0].display());
+            sonofrag::outln!("aggregate: {} files, {}", a.files.len(), a.files[0].display());
             for l in &a.lines {
-                println!("  {l}");
+                sonofrag::outln!("  {l}");
             }
             true
         }
@@ -631,10 +643,10 @@ fn print_aggregate(plan: &sonofrag::sweep::Plan, out: &std::path::Path) -> bool 
 }
 
 /// Prints what a run (`impact`, `resume`) did and where its outputs are; its exit code.
-fn finish_run(result: Result<sonofrag::run::RunSummary, sonofrag::run::RunError>) -> ExitCode {
+fn finish_run(dir: &std::path::Path, result: Result<sonofrag::run::RunSummary, sonofrag::run::RunError>) -> ExitCode {
     match result {
         Ok(s) => {
-            println!(
+            sonofrag::outln!(
                 "{}: {} particles, {} beams, {} steps ({:.2} µs simulated) in {:.1} s; {} beams broke; \
                  peak plate force {:.3e} N; energy balance error {:.2e}; waited {:.2} s on stages; {}",
                 s.scene,
@@ -649,17 +661,20 @@ fn finish_run(result: Result<sonofrag::run::RunSummary, sonofrag::run::RunError>
                 s.backpressure_wait_s,
                 s.end_reason.name()
             );
-            print!("outputs:\n{}", sonofrag::run::open_hints(&s.files));
+            sonofrag::out!("outputs:\n{}", sonofrag::run::open_hints(&s.files));
             for f in &s.stage_faults {
                 eprintln!("error: stage {f}");
             }
             if !s.stage_faults.is_empty() {
                 ExitCode::FAILURE
             } else if s.end_reason == sonofrag::run::EndReason::Interrupted {
-                eprintln!(
-                    "interrupted: the recordings hold the run up to step {}; `sonofrag resume DIR` continues it",
-                    s.steps
-                );
+                // Only a run with checkpoints (output.checkpoint_interval_s > 0) left one to resume.
+                let next = if sonofrag::run::checkpoint::path(dir).is_file() {
+                    format!("`sonofrag resume {}` continues it", dir.display())
+                } else {
+                    "checkpoints were off (output.checkpoint_interval_s = 0), so it cannot be resumed".to_string()
+                };
+                eprintln!("interrupted: the recordings hold the run up to step {}; {next}", s.steps);
                 ExitCode::from(130)
             } else {
                 ExitCode::SUCCESS

@@ -82,3 +82,31 @@ mod tests {
         let _ = std::fs::remove_dir_all(&root);
     }
 }
+
+/// Writes a command's report to stdout, where `println!` would panic on a closed or full stdout
+/// (`sonofrag check s.toml | head -1`, `> /dev/full`) after the work was done and its files
+/// closed. A closed pipe means nobody reads on: the rest is dropped silently, as a Unix filter
+/// would (the default SIGPIPE death is no option: the Rerun client's sockets rely on SIGPIPE
+/// being ignored). Any other write error is said once on stderr.
+pub fn write_stdout(args: std::fmt::Arguments<'_>) {
+    use std::io::Write;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    static WARNED: AtomicBool = AtomicBool::new(false);
+    if let Err(e) = std::io::stdout().lock().write_fmt(args) {
+        if e.kind() != std::io::ErrorKind::BrokenPipe && !WARNED.swap(true, Ordering::Relaxed) {
+            eprintln!("warning: the report could not be written to stdout: {e}");
+        }
+    }
+}
+
+/// `println!` through [`write_stdout`].
+#[macro_export]
+macro_rules! outln {
+    ($($arg:tt)*) => { $crate::output::write_stdout(format_args!("{}\n", format_args!($($arg)*))) };
+}
+
+/// `print!` through [`write_stdout`].
+#[macro_export]
+macro_rules! out {
+    ($($arg:tt)*) => { $crate::output::write_stdout(format_args!($($arg)*)) };
+}

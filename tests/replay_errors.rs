@@ -161,7 +161,8 @@ fn a_replay_runs_the_stages_the_recorded_scene_chose() {
 
 /// A scene without frames that keeps the default recorders (analysis among them) runs with
 /// `impact --no-analysis`, which it once refused; without the flag the refusal names it. Its
-/// recording keeps the user's scene, so a replay asks for the analysis and says how to skip it.
+/// recording keeps the user's scene, whose analysis stages the recording cannot feed: a replay
+/// leaves them out and says so (it once ran them and failed), and --all-stages still asks.
 #[test]
 fn no_analysis_lets_a_scene_without_frames_run() {
     let dir = out_dir("replay-errors-no-analysis");
@@ -190,7 +191,12 @@ fn no_analysis_lets_a_scene_without_frames_run() {
 
     let r = replay(&live.join("run.mcap"), &dir.join("rp"), &[]);
     let err = stderr(&r);
+    assert!(r.status.success(), "{err}");
+    assert!(err.contains("note: the analysis stages are left out") && err.contains("holds 0 frames"), "{err}");
+    assert_eq!(parquet_files(&dir.join("rp").join("tables")), tables, "the live run's tables, no analysis tables");
+    let r = replay(&live.join("run.mcap"), &dir.join("rp-mcap"), &["--no-mcap"]);
+    assert!(!r.status.success() && stderr(&r).contains("--no-mcap: a replay never writes run.mcap"), "{}", stderr(&r));
+    let r = replay(&live.join("run.mcap"), &dir.join("rp-all"), &["--all-stages"]);
+    let err = stderr(&r);
     assert!(!r.status.success() && err.contains("--no-analysis"), "{err}");
-    let r = replay(&live.join("run.mcap"), &dir.join("rp-2"), &["--no-analysis"]);
-    assert!(r.status.success(), "{}", stderr(&r));
 }

@@ -315,3 +315,39 @@ fn threads_are_bounded() {
     let o = Command::new(bin()).args(["--threads", "2", "check"]).arg(&scene).output().unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
 }
+
+/// After Ctrl-C the run names the command that continues it, with its folder, only when it left
+/// a checkpoint; with checkpoints off it once still said "`sonofrag resume DIR` continues it".
+#[test]
+fn an_interrupt_points_to_resume_only_when_a_checkpoint_was_left() {
+    let dir = out_dir("interrupt-hint");
+    for (name, output, resumable) in [("ck", "", true), ("nock", "checkpoint_interval_s = 0.0", false)] {
+        let scene = dir.join(format!("{name}.toml"));
+        std::fs::write(&scene, small_breaking_scene("time_s = 1e-3", output)).unwrap();
+        let out = dir.join(name);
+        let child = Command::new(bin())
+            .args(["--threads", "1"])
+            .args(impact_args(&scene, &out, &[]))
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let t0 = Instant::now();
+        while !out.join("run.status.json").is_file() {
+            assert!(t0.elapsed() < Duration::from_secs(60), "{name}: the run did not start");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        std::thread::sleep(Duration::from_millis(300));
+        sigint(&child);
+        let o = child.wait_with_output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(130), "{name}: {err}");
+        assert!(!err.contains("resume DIR"), "{name}: {err}");
+        assert_eq!(out.join("checkpoint.bin").is_file(), resumable, "{name}: {err}");
+        if resumable {
+            assert!(err.contains(&format!("`sonofrag resume {}` continues it", out.display())), "{name}: {err}");
+        } else {
+            assert!(err.contains("checkpoints were off") && !err.contains("sonofrag resume"), "{name}: {err}");
+        }
+    }
+}

@@ -103,6 +103,10 @@ fn modes_of_small_systems_and_many_modes() {
     assert!(md_sparse.contains("Cholesky factor"), "{md_sparse}");
     assert!(md_dense.contains("dense path (306 DOF)") && !md_dense.contains("Cholesky factor"), "{md_dense}");
     fails_with(&["modes", s2.to_str().unwrap(), "--count", "301"], &["--count", "301", "at most 300"]);
+    // A refusal known only after loading leaves no empty --out folder behind.
+    let refused = d.join("refused");
+    fails_with(&["modes", s2.to_str().unwrap(), "--count", "301", "--out", refused.to_str().unwrap()], &["--count"]);
+    assert!(!refused.exists(), "an empty --out folder was left behind");
 }
 
 /// Defect 2: `--out` is checked before the work, naming the option and what is wrong.
@@ -292,4 +296,30 @@ fn calibrate_options_name_the_flag() {
         &["calibrate", "--ball", s1.to_str().unwrap(), "--only", "wave", "--wave-threshold-fraction=2"],
         &["--wave-threshold-fraction"],
     );
+}
+
+/// A closed pipe or a full device on stdout (`sonofrag check s.toml | head -0`, `> /dev/full`)
+/// once made every command panic (exit 101) in println! after its work: the report is dropped
+/// (a full device says so on stderr) and the command's own exit status stands.
+#[test]
+fn a_closed_or_full_stdout_is_no_panic() {
+    let scene = concat!(env!("CARGO_MANIFEST_DIR"), "/scenes/reduced-145.toml");
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_sonofrag"))
+        .args(["--threads", "1", "check", scene])
+        .stdout(writer)
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    if let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") {
+        let out = Command::new(env!("CARGO_BIN_EXE_sonofrag"))
+            .args(["--threads", "1", "check", scene])
+            .stdout(full)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{err}");
+        assert!(err.contains("could not be written to stdout"), "{err}");
+    }
 }

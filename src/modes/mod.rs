@@ -192,6 +192,9 @@ pub struct ModesRun {
 /// The whole command: load, assemble, solve, report, write.
 pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
     check_options(o)?;
+    // A folder made here for a run that is then refused (a count beyond the specimen's DOF is
+    // known only once it is loaded) is removed again, so a refusal leaves nothing behind.
+    let made = o.out_dir.as_ref().filter(|d| !d.exists());
     if let Some(dir) = &o.out_dir {
         crate::output::prepare_dir("--out", dir).map_err(ModesError::Output)?;
     }
@@ -202,6 +205,9 @@ pub fn run(o: &ModesOptions) -> Result<ModesRun, ModesError> {
     bar.set_message(format!("loading {}", o.specimen_dir.display()));
     let result = run_stages(o, t0, &bar);
     bar.finish_and_clear();
+    if let (Err(_), Some(dir)) = (&result, made) {
+        let _ = std::fs::remove_dir(dir); // only if still empty
+    }
     result
 }
 

@@ -604,7 +604,7 @@ pub fn command(
         );
     }
     let q = &r.quality;
-    println!(
+    crate::outln!(
         "{}: {} particles, {} beams (of {} Delaunay edges, {} pruned before the trim), mean coordination {:.2} \
          (bulk {:.2}), solid fraction {:.3}, orientation χ² p = {:.3} (one beam per particle: {:.3}), radial alignment {:.3} ± {:.3}, residual \
          force max {:.2e} of E_b·A·ε0; built in {:.1} s",
@@ -623,6 +623,6 @@ pub fn command(
         r.residual_force.max_relative,
         r.wall_times.total_s
     );
-    println!("files: particles.arrow, beams.arrow, quality.json; content hash {}", r.content_hash);
+    crate::outln!("files: particles.arrow, beams.arrow, quality.json; content hash {}", r.content_hash);
     Ok(r)
 }
