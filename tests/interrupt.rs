@@ -151,6 +151,12 @@ fn sigkill_leaves_a_readable_prefix_that_replay_recovers() {
     assert_eq!(summary.0, "missing_run_end");
     assert_eq!(summary.1, last_step);
     assert_eq!(summary.2, breaks);
+    // The recovered file is a complete MCAP without /run_end, which the reader accepts and says
+    // (it once failed an assertion on it).
+    if let Some(py) = python("sigkill_leaves_a_readable_prefix_that_replay_recovers") {
+        let text = python_tool(&py, "check_mcap.py", &[fixed.join("run.mcap").as_os_str()]);
+        assert!(text.contains("no /run_end"), "{text}");
+    }
 }
 
 /// `end_reason`, `steps` and `broken_beams` of a summary table's one row.

@@ -127,7 +127,14 @@ def check_complete(path):
         atts = {a.name: a for a in r.iter_attachments()}
         assert "scene.toml" in atts and atts["scene.toml"].media_type == "application/toml", "no scene attachment"
         n_stat = summary.statistics.message_count
-    assert counts["run_start"] == 1 and counts["topology"] == 1 and counts["run_end"] == 1, dict(counts)
+    assert counts["run_start"] == 1 and counts["topology"] == 1 and counts["run_end"] <= 1, dict(counts)
+    if counts["run_end"] == 0:
+        # A recording that `sonofrag replay --partial` recovered from a killed run: complete as a
+        # file, with no /run_end, so there are no published counts to check the messages against.
+        assert sum(counts.values()) == n_stat
+        print(f"{path}: ok, {sum(counts.values())} messages decoded through their stored schemas: {dict(counts)}; "
+              f"no /run_end (a recording recovered from a killed run), so the published counts are not checked")
+        return None
     end = state["run_end"]
     for kind, n in end["messages"].items():
         if kind != "run_end":
@@ -203,6 +210,11 @@ def main():
         check_partial(a.mcap)
         return 0
     end = check_complete(a.mcap)
+    if end is None:
+        if a.end_reason is not None or a.tables:
+            print(f"{a.mcap}: --end-reason and --tables need the /run_end this recording lacks", file=sys.stderr)
+            return 1
+        return 0
     if a.end_reason is not None:
         assert end["reason"] == a.end_reason, f"/run_end reason {end['reason']!r}, expected {a.end_reason!r}"
         print(f"{a.mcap}: /run_end reason {end['reason']} at step {end['step']}")
