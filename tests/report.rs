@@ -156,6 +156,36 @@ fn report_of_static_and_vibration_sweeps() {
     }
     assert!(md.contains("## The seed's trends in these numbers"));
     assert!(md.contains("Static reference N_f"), "the vibration trend compares with the amplitude-0 points");
+    // Every failed pooled fit (free τ, τ = 5/3) is listed with its status, and a τ panel without
+    // a single point carries a note instead of empty axes.
+    let lines = |head: &str| md.lines().filter(|l| l.starts_with(head)).collect::<Vec<_>>();
+    let listings =
+        [("tau_free", lines("The pooled free-τ fit failed")), ("tau_fixed", lines("The pooled τ = 5/3 fit failed"))];
+    let fig8 = std::fs::read_to_string(out.join("fig8.svg")).unwrap();
+    for (dir, name) in [(st, "report-static/out"), (vib, "report-vibration/out")] {
+        let mut free_failed_everywhere = true;
+        for id in point_ids(&dir.join("aggregate/points.parquet")) {
+            for (fit, listing) in &listings {
+                let status = fit_status(&dir.join("aggregate").join(&id).join("astrom_fit.parquet"), fit);
+                free_failed_everywhere &= *fit != "tau_free" || status != "ok";
+                let entry = format!("{id} ({})", status.trim_start_matches("analysis: fit: "));
+                assert!(status == "ok" || listing.iter().any(|l| l.contains(&entry)), "{fit} {entry} not listed\n{md}");
+            }
+        }
+        if free_failed_everywhere {
+            assert!(fig8.contains(&format!("Fig. 8 τ (free fit) – {name}:")), "the empty τ panel of {name} has a note");
+        }
+    }
+}
+
+/// The status of the `fit` row of an astrom_fit table.
+fn fit_status(path: &Path, fit: &str) -> String {
+    let b = ParquetRecordBatchReaderBuilder::try_new(std::fs::File::open(path).unwrap()).unwrap();
+    let batch = b.build().unwrap().next().unwrap().unwrap();
+    let text = |name: &str| batch.column_by_name(name).unwrap().as_any().downcast_ref::<StringArray>().unwrap().clone();
+    let (fits, status) = (text("fit"), text("status"));
+    let k = (0..fits.len()).find(|&k| fits.value(k) == fit).unwrap_or_else(|| panic!("{}: no {fit}", path.display()));
+    status.value(k).to_string()
 }
 
 #[test]
@@ -173,6 +203,47 @@ fn missing_vibration_sweep_is_noted_not_fatal() {
     assert!(out.join("fig4.png").is_file() && out.join("fig6b.svg").is_file());
     let fig4 = std::fs::read_to_string(out.join("fig4.svg")).unwrap();
     assert!(fig4.contains("no sweep over"), "the figure carries the note");
+    // One note box, in the first row; the rows under it stay blank (no empty boxes).
+    assert_eq!(fig4.matches(r##"stroke="#FF0000""##).count(), 1, "note boxes in fig4.svg");
+}
+
+/// A note without text draws nothing; one with text draws its box.
+#[test]
+fn only_a_note_with_text_has_a_box() {
+    use sonofrag::report::plot::{Figure, Panel};
+    let panels = vec![Panel::Note(String::new()), Panel::Note("why".into()), Panel::Note(" ".into())];
+    let svg = Figure { title: "notes".into(), columns: 3, panel_px: (200, 100), panels }.svg().unwrap();
+    assert_eq!(svg.matches(r##"stroke="#FF0000""##).count(), 1, "{svg}");
+}
+
+/// The tick labels of an axis are all different (enough digits: 0.0015 between 0.001 and 0.002
+/// is not written 0.002) and each reads back as a round value, for linear and log axes over
+/// spans from a few per cent to ten decades at magnitudes from 10⁻⁸ to 10⁸.
+#[test]
+fn tick_labels_of_an_axis_are_distinct() {
+    use sonofrag::report::plot::{Axis, axis_tick_labels};
+    // Fig. 4's M_2/M_1 of the QA static sweep.
+    assert_eq!(axis_tick_labels(&Axis::log(""), 0.00095, 0.0023), ["0.001", "0.0015", "0.002"]);
+    let mut checked = 0;
+    for e in -80..=80 {
+        let lo = 10f64.powf(e as f64 / 10.0) * 1.037;
+        for span in [1.02, 1.07, 1.2, 1.5, 2.0, 2.3, 3.1, 4.5, 7.0, 9.9, 12.0, 35.0, 140.0, 1e3, 3e4, 1e6, 1e10] {
+            let hi = lo * span;
+            for (axis, a, b) in [(Axis::log(""), lo, hi), (Axis::linear(""), lo, hi), (Axis::linear(""), -lo, hi)] {
+                let labels = axis_tick_labels(&axis, a, b);
+                assert!(!labels.is_empty(), "[{a}, {b}] log {}", axis.log);
+                let mut unique = labels.clone();
+                unique.sort();
+                unique.dedup();
+                assert_eq!(unique.len(), labels.len(), "[{a}, {b}] log {}: {labels:?}", axis.log);
+                for l in &labels {
+                    assert!(l.len() <= 8 && l.parse::<f64>().is_ok(), "[{a}, {b}] log {}: {l:?}", axis.log);
+                }
+                checked += 1;
+            }
+        }
+    }
+    assert_eq!(checked, 161 * 17 * 3);
 }
 
 #[test]

@@ -653,6 +653,19 @@ fn fmd_series(sweep: &Sweep, p: &SweepPoint, label: String, colour: usize) -> Op
     Some((out, None))
 }
 
+/// The status of a point's pooled Åström fit `fit` (`tau_fixed`, `tau_free`) when it failed;
+/// None when it is ok.
+fn failed_fit(sweep: &Sweep, p: &SweepPoint, fit: &str) -> Option<String> {
+    let Ok(t) = read_table(&sweep.aggregate_dir(p).join("astrom_fit.parquet")) else {
+        return Some("no astrom_fit table".into());
+    };
+    let Some(k) = (0..t.rows).find(|&k| t.text("fit").is_some_and(|c| c[k] == fit)) else {
+        return Some(format!("no {fit} row in astrom_fit"));
+    };
+    let status = t.text("status").map_or("?", |c| c[k].as_str());
+    (status != "ok").then(|| status.trim_start_matches("analysis: fit: ").to_string())
+}
+
 fn fig8(s: &Study) -> FigOut {
     let mut skipped = Vec::new();
     let mut panels = Vec::new();
@@ -675,6 +688,8 @@ fn fig8(s: &Study) -> FigOut {
         Vec::new()
     };
     let mut failed = Vec::new();
+    // The points whose F(m) is drawn (their failed τ = 5/3 fits are in `failed`).
+    let mut drawn: Vec<(&Sweep, &str)> = Vec::new();
     let vib_title = match s.vibrations.first() {
         Some(v) if v.has_parameter(AMPLITUDE) => {
             format!("vibrating plate, a = {}", display_value(AMPLITUDE, Study::max_amplitude(v)))
@@ -690,6 +705,7 @@ fn fig8(s: &Study) -> FigOut {
                 format!("{} = {}", super::data::short_name(key), display_value(key, f.sweep.param(f.point, key)));
             if let Some((s, status)) = fmd_series(f.sweep, f.point, label, k) {
                 series.extend(s);
+                drawn.push((f.sweep, f.point.id.as_str()));
                 if let Some(status) = status {
                     failed.push(format!("{} ({status})", f.point.id));
                 }
@@ -716,11 +732,36 @@ fn fig8(s: &Study) -> FigOut {
         skipped.push(note.clone());
         cols.push(GridCol::Missing(note));
     }
+    // The inset's failed fits: free τ at every point with a pooled F(m), τ = 5/3 at those whose
+    // F(m) is not drawn.
+    let (mut inset_points, mut failed_free, mut failed_fixed) = (0, Vec::new(), Vec::new());
+    for w in cols.iter().filter_map(|c| if let GridCol::Sweep(w) = c { Some(*w) } else { None }) {
+        for p in w.points.iter().filter(|p| w.aggregate_dir(p).join("mass_distribution.parquet").is_file()) {
+            inset_points += 1;
+            if let Some(status) = failed_fit(w, p, "tau_free") {
+                failed_free.push(format!("{} ({status})", p.id));
+            }
+            let is_drawn = drawn.iter().any(|(d, id)| std::ptr::eq(*d, w) && *id == p.id);
+            if let Some(status) = failed_fit(w, p, "tau_fixed").filter(|_| !is_drawn) {
+                failed_fixed.push(format!("{} ({status})", p.id));
+            }
+        }
+    }
     if !cols.is_empty() {
-        panels.extend(metric_grid(
+        let inset = metric_grid(
             &cols,
             &[("pooled:tau_free:tau", "τ (free fit) [1]", false), ("pooled:tau_fixed:beta", "β (τ = 5/3) [1]", false)],
-        ));
+        );
+        // A panel without a single point (every fit failed) says so instead of drawing empty axes.
+        panels.extend(inset.into_iter().map(|panel| match panel {
+            Panel::Lines(p) if !p.series.iter().flat_map(|s| &s.points).any(|q| q.y.is_finite()) => {
+                Panel::Note(format!(
+                    "Fig. 8 {}: no pooled fit gave a value (report.md lists the failed fits with their status)",
+                    p.title
+                ))
+            }
+            panel => panel,
+        }));
     }
     let fig = Figure {
         title: "Fig. 8: fragment mass distributions with Åström fits, fitted τ and β".into(),
@@ -741,10 +782,26 @@ fn fig8(s: &Study) -> FigOut {
     );
     if !failed.is_empty() {
         text.push_str(&format!(
-            "The pooled τ = 5/3 fit failed, so no dashed curve, for {} of the {} distributions drawn: {}.\n\n",
+            "The pooled τ = 5/3 fit failed, so no dashed curve and no β point, for {} of the {} distributions \
+             drawn: {}.\n\n",
             failed.len(),
             statics.len() + vib.len(),
             failed.join("; ")
+        ));
+    }
+    if !failed_fixed.is_empty() {
+        text.push_str(&format!(
+            "The pooled τ = 5/3 fit failed, so no β point, also at {} point(s) whose F(m) is not drawn: {}.\n\n",
+            failed_fixed.len(),
+            failed_fixed.join("; ")
+        ));
+    }
+    if !failed_free.is_empty() {
+        text.push_str(&format!(
+            "The pooled free-τ fit failed, so no τ point, for {} of the {} points with a pooled F(m): {}.\n\n",
+            failed_free.len(),
+            inset_points,
+            failed_free.join("; ")
         ));
     }
     Ok((Some(("fig8".into(), fig)), text, skipped))

@@ -12,12 +12,13 @@
 //!   Series { label, points: Vec<XyErr>, line, markers, dashed }   y_err = half-length of the bar
 //! Panel::Colour(ColourPanel { title, x, y, cells: Vec<Cell>, dots: Vec<Dot>, value_label, value_range })
 //!   cells: heat-map rectangles [x0, x1] × [y0, y1]; dots: points coloured by value (viridis)
-//! Panel::Note(text)                a panel that says why it is empty
+//! Panel::Note(text)                a panel that says why it is empty (no text: a blank panel)
 //! Axis::linear("v_i [m/s]"), Axis::log("F(m) [1]"), .range(lo, hi)
 //! ```
 //!
-//! Log axes are drawn in log10 coordinates with the tick labels written as the values, so one
-//! coordinate type serves both axes kinds; values ≤ 0 or non-finite are left out of a log axis
+//! Log axes are drawn in log10 coordinates with the tick labels written as the values (with as
+//! many digits as the axis's ticks need to differ, [`tick_labels`]), so one coordinate type
+//! serves both axes kinds; values ≤ 0 or non-finite are left out of a log axis
 //! (an error bar reaching below zero is cut at the axis). Text in the PNG is rasterised by
 //! `ab_glyph` from the embedded DejaVu Sans (no system font library); the SVG names the
 //! `sans-serif` family and keeps the text as text.
@@ -84,6 +85,10 @@ impl Axis {
             return None;
         }
         if self.log { (v > 0.0).then(|| v.log10()) } else { Some(v) }
+    }
+    /// Drawing coordinate to data value.
+    fn value(&self, c: f64) -> f64 {
+        if self.log { 10f64.powf(c) } else { c }
     }
 }
 
@@ -293,16 +298,44 @@ fn write_png(path: &Path, (w, h): (u32, u32), rgb: &[u8]) -> Result<()> {
 
 /// A short tick label of a value: plain for ordinary magnitudes, scientific otherwise.
 pub fn tick_label(v: f64) -> String {
+    label_with(v, 0)
+}
+
+/// [`tick_label`] with `extra` more digits (3 + extra decimals plain, 1 + extra in a scientific
+/// mantissa), trailing zeros trimmed.
+fn label_with(v: f64, extra: usize) -> String {
     if v == 0.0 || !v.is_finite() {
         return format!("{v}");
     }
     let a = v.abs();
     if !(1e-3..1e4).contains(&a) {
-        let s = format!("{v:.1e}");
-        return s.replace(".0e", "e");
+        let s = format!("{v:.*e}", 1 + extra);
+        let (m, e) = s.split_once('e').unwrap_or((&s, ""));
+        return format!("{}e{e}", m.trim_end_matches('0').trim_end_matches('.'));
     }
-    let s = format!("{v:.3}");
+    let s = format!("{v:.*}", 3 + extra);
     s.trim_end_matches('0').trim_end_matches('.').to_string()
+}
+
+/// The labels of an axis's tick values: [`tick_label`] with as many more digits as it takes for
+/// every label to read back as its value to a thousandth of the smallest tick spacing, so that no
+/// two labels are equal (0.0015 between 0.001 and 0.002 is not written 0.002).
+pub fn tick_labels(values: &[f64]) -> Vec<String> {
+    let mut sorted: Vec<f64> = values.iter().copied().filter(|v| v.is_finite()).collect();
+    sorted.sort_by(f64::total_cmp);
+    let gap = sorted.windows(2).map(|w| w[1] - w[0]).filter(|g| *g > 0.0).fold(f64::INFINITY, f64::min);
+    let tol = 1e-3 * if gap.is_finite() { gap } else { sorted.iter().map(|v| v.abs()).fold(0.0, f64::max) };
+    let exact =
+        |extra: usize| sorted.iter().all(|&v| label_with(v, extra).parse::<f64>().is_ok_and(|l| (l - v).abs() <= tol));
+    let extra = (0..12).find(|&e| exact(e)).unwrap_or(12);
+    values.iter().map(|&v| label_with(v, extra)).collect()
+}
+
+/// The tick labels an axis draws over the data range `[lo, hi]` (a log axis: both > 0).
+pub fn axis_tick_labels(axis: &Axis, lo: f64, hi: f64) -> Vec<String> {
+    let (Some(a), Some(b)) = (axis.to_coord(lo), axis.to_coord(hi)) else { return Vec::new() };
+    let values: Vec<f64> = ticks(axis, (a, b)).into_iter().map(|c| axis.value(c)).collect();
+    tick_labels(&values)
 }
 
 /// The drawing range of an axis from its fixed range or the coordinates, padded by 5 %.
@@ -398,12 +431,19 @@ fn ticks(axis: &Axis, (lo, hi): (f64, f64)) -> Vec<f64> {
     linear(10f64.powf(lo), 10f64.powf(hi)).into_iter().filter(|v| *v > 0.0).map(f64::log10).collect()
 }
 
-fn axis_formatter(axis: &Axis) -> impl Fn(&f64) -> String + use<> {
-    let log = axis.log;
-    move |v: &f64| if log { tick_label(10f64.powf(*v)) } else { tick_label(*v) }
+/// The label of each tick coordinate of an axis (the labels of [`tick_labels`]).
+fn axis_formatter(axis: &Axis, ticks: &[f64]) -> impl Fn(&f64) -> String + use<> {
+    let values: Vec<f64> = ticks.iter().map(|&c| axis.value(c)).collect();
+    let labels: Vec<(f64, String)> = ticks.iter().copied().zip(tick_labels(&values)).collect();
+    let axis = axis.clone();
+    move |c: &f64| labels.iter().find(|(t, _)| t == c).map_or_else(|| tick_label(axis.value(*c)), |(_, l)| l.clone())
 }
 
 fn draw_note<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, text: &str) -> Result<()> {
+    // A note without text (the lower rows under a column's note) leaves the panel blank.
+    if text.trim().is_empty() {
+        return Ok(());
+    }
     area.draw(&Rectangle::new(
         [(5, 5), (area.dim_in_pixel().0 as i32 - 5, 60)],
         ShapeStyle::from(&RED).stroke_width(1),
@@ -444,7 +484,7 @@ fn axes<'a, DB: DrawingBackend>(
         .y_label_area_size(y_label_px)
         .build_cartesian_2d(Ticked::new(x_range, ticks(x, x_range)), Ticked::new(y_range, ticks(y, y_range)))
         .map_err(perr)?;
-    let (fx, fy) = (axis_formatter(x), axis_formatter(y));
+    let (fx, fy) = (axis_formatter(x, &ticks(x, x_range)), axis_formatter(y, &ticks(y, y_range)));
     let mut mesh = chart.configure_mesh();
     if grid {
         mesh.bold_line_style(RGBColor(225, 225, 225));
@@ -579,10 +619,11 @@ fn draw_colour<DB: DrawingBackend>(area: &DrawingArea<DB, Shift>, p: &ColourPane
     bar.draw(&Rectangle::new([(left, top), (right, bottom)], ShapeStyle::from(&BLACK).stroke_width(1)))
         .map_err(perr)?;
     let style = ("sans-serif", 11).into_font().color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center));
-    for v in ticks(&Axis::linear(""), (vlo, vhi)) {
-        let y = y_of(v);
+    let bar_ticks = ticks(&Axis::linear(""), (vlo, vhi));
+    for (v, label) in bar_ticks.iter().zip(tick_labels(&bar_ticks)) {
+        let y = y_of(*v);
         bar.draw(&PathElement::new(vec![(right, y), (right + 4, y)], BLACK)).map_err(perr)?;
-        bar.draw(&Text::new(tick_label(v), (right + 6, y), style.clone())).map_err(perr)?;
+        bar.draw(&Text::new(label, (right + 6, y), style.clone())).map_err(perr)?;
     }
     bar.draw(&Text::new(p.value_label.clone(), (2, 20), ("sans-serif", 11).into_font().color(&BLACK))).map_err(perr)?;
     Ok(())
