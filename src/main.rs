@@ -126,7 +126,7 @@ enum Command {
         /// Output folder.
         #[arg(long)]
         out: PathBuf,
-        /// Realizations run at once; each gets threads/jobs worker threads.
+        /// Realizations run at once, 1 … --threads; each gets threads/jobs worker threads.
         #[arg(long, default_value_t = 1)]
         jobs: usize,
         /// Only aggregate the finished runs (no run is started).

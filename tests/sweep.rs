@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use arrow::array::{Array, Float64Array, StringArray, UInt64Array};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use sonofrag::sweep::aggregate::{aggregate, schema_document};
-use sonofrag::sweep::{Plan, SweepOptions, realization_seed, run_dir, run_sweep, tmp_dir};
+use sonofrag::sweep::{Plan, SweepOptions, claim_out, realization_seed, run_dir, run_sweep, tmp_dir};
 
 mod cli;
 
@@ -200,6 +200,20 @@ fn aggregate_means_match_runs_and_job_count() {
     run_sweep(&plan, &out1, &SweepOptions { jobs: 1, threads: 2, ..Default::default() }).unwrap();
     aggregate(&plan, &out1).unwrap();
     assert_eq!(std::fs::read(&points).unwrap(), std::fs::read(out1.join("aggregate/points.parquet")).unwrap());
+    // The runs of a point deleted: aggregating again leaves none of its old pooled tables (the
+    // report would draw them), and keeps a file of the user's there.
+    let p1 = &plan.points[1];
+    let agg1 = out.join("aggregate").join(&p1.id);
+    std::fs::write(agg1.join("notes.txt"), "mine").unwrap();
+    std::fs::remove_dir_all(out.join("runs").join(&p1.id)).unwrap();
+    aggregate(&plan, &out).unwrap();
+    assert_eq!(column(&points, "realizations"), [2.0, 0.0]);
+    let left: Vec<_> = std::fs::read_dir(&agg1).unwrap().map(|e| e.unwrap().file_name()).collect();
+    assert_eq!(left, ["notes.txt"], "only the user's file stays");
+    std::fs::remove_file(agg1.join("notes.txt")).unwrap();
+    aggregate(&plan, &out).unwrap();
+    assert!(!agg1.exists(), "an emptied point folder is removed");
+    assert!(agg.join("damage_map_pooled.parquet").is_file(), "the other point keeps its tables");
 }
 
 #[test]
@@ -345,4 +359,156 @@ fn slurm_array_tasks_give_the_local_tables() {
         .output()
         .unwrap();
     assert!(!o.status.success() && String::from_utf8_lossy(&o.stderr).contains("another sweep"));
+}
+
+/// A repeated key (the later entry would override the earlier one) and a repeated value (two
+/// identical points, `3.0` and `3` alike) are refused, all at once and before anything is written.
+#[test]
+fn repeated_keys_and_values_are_refused() {
+    let dir = temp("repeated");
+    let params = format!(
+        "{VELOCITY}\n[[parameter]]\nkey = \"particles.impact_velocity_m_per_s\"\nvalues = [130.0]\n\n\
+         [[parameter]]\nkey = \"failure.weibull_shape\"\nvalues = [3.0, 4.0, 3]\n"
+    );
+    let e = Plan::load(&sweep_file(&dir, 1, &params)).unwrap_err().to_string();
+    assert!(e.starts_with("2 problem(s)"), "{e}");
+    assert!(
+        e.contains("parameter[1].key = \"particles.impact_velocity_m_per_s\"") && e.contains("parameter[0]"),
+        "{e}"
+    );
+    assert!(e.contains("failure.weibull_shape") && e.contains("value 3.0 given 2 times (values[0], values[2])"), "{e}");
+    // A range from a value to itself repeats it too.
+    let range = sweep_file(&dir, 1, "[[parameter]]\nkey = \"target.period_s\"\nstart = 1e-5\nstop = 1e-5\ncount = 3\n");
+    let e = Plan::load(&range).unwrap_err().to_string();
+    assert!(e.contains("target.period_s") && e.contains("given 3 times"), "{e}");
+}
+
+/// plan.json records each point's scene: a restart after [set] or the base scene changed is
+/// refused, saying so, and the same sweep is accepted again (plan.json is deterministic).
+#[test]
+fn restart_with_another_set_or_base_scene_is_refused() {
+    let dir = temp("replan");
+    let base = dir.join("base.toml");
+    let base_text = std::fs::read_to_string(BASE).unwrap().replace(
+        "\"../specimens/reduced-6mm\"",
+        &format!("{:?}", concat!(env!("CARGO_MANIFEST_DIR"), "/specimens/reduced-6mm")),
+    );
+    std::fs::write(&base, &base_text).unwrap();
+    let write = |set: &str| {
+        let path = dir.join("sweep.toml");
+        let text = format!(
+            "base_scene = \"base.toml\"\nrealizations = 2\nseed = 7\n\n[set]\n{set}\n\
+             output.recorders = [\"parquet\", \"analysis\"]\n\n{VELOCITY}"
+        );
+        std::fs::write(&path, text).unwrap();
+        Plan::load(&path).unwrap()
+    };
+    let out = dir.join("out");
+    let plan = write("end.time_s = 3e-6");
+    claim_out(&plan, &out).unwrap();
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("plan.json")).unwrap()).unwrap();
+    let hashes: Vec<&str> =
+        json["points"].as_array().unwrap().iter().map(|p| p["scene_hash"].as_str().unwrap()).collect();
+    assert!(hashes.len() == 2 && hashes[0] != hashes[1] && hashes[0].starts_with("fnv1a64:"), "{hashes:?}");
+    claim_out(&write("end.time_s = 3e-6"), &out).expect("the same sweep again");
+    let e = claim_out(&write("end.time_s = 4e-6"), &out).unwrap_err().to_string();
+    assert!(e.contains("another sweep") && e.contains("the scene of point(s) p000_v100, p001_v200"), "{e}");
+    assert!(e.contains("[set] or the base scene changed"), "{e}");
+    std::fs::write(&base, base_text.replace("gap_m = 1e-6", "gap_m = 2e-6")).unwrap();
+    let e = claim_out(&write("end.time_s = 3e-6"), &out).unwrap_err().to_string();
+    assert!(e.contains("the scene of point(s) p000_v100, p001_v200"), "{e}");
+}
+
+/// Realizations are bounded (1 … 100 000 per point, 10⁶ runs in all), before anything is
+/// allocated: a typo such as 1e11 is an error at once.
+#[test]
+fn realizations_and_runs_are_bounded() {
+    let dir = temp("bounds");
+    let e = Plan::load(&sweep_file(&dir, 100_000_000_000, VELOCITY)).unwrap_err().to_string();
+    assert!(e.contains("realizations = 100000000000: expected 1 … 100000"), "{e}");
+    let e = Plan::load(&sweep_file(&dir, 100_000, "[[parameter]]\nkey = \"target.period_s\"\nvalues = [1e-5, 2e-5, 3e-5, 4e-5, 5e-5, 6e-5, 7e-5, 8e-5, 9e-5, 1e-4, 2e-4]\n")).unwrap_err().to_string();
+    assert!(e.contains("100000 × 11 = 1100000 runs: expected at most 1000000"), "{e}");
+    let huge = "[[parameter]]\nkey = \"target.period_s\"\nstart = 1e-5\nstop = 2e-5\ncount = 1000000000000\n";
+    let e = Plan::load(&sweep_file(&dir, 1, huge)).unwrap_err().to_string();
+    assert!(e.contains("count = 1000000000000: expected at most 1000000"), "{e}");
+}
+
+/// A point whose scene does not build (here: a time step above the critical one) fails the sweep
+/// before its first run, with every such point reported, and nothing is written to OUT.
+#[test]
+fn scene_build_failures_are_reported_before_anything_runs() {
+    let dir = temp("build");
+    let file = sweep_file(&dir, 1, "[[parameter]]\nkey = \"integrator.time_step_s\"\nvalues = [3e-9, 5e-8, 6e-8]\n");
+    let plan = Plan::load(&file).unwrap();
+    let out = dir.join("out");
+    let e =
+        run_sweep(&plan, &out, &SweepOptions { jobs: 1, threads: 1, ..Default::default() }).unwrap_err().to_string();
+    assert!(e.starts_with("2 problem(s)") && e.contains("p001_") && e.contains("p002_"), "{e}");
+    assert!(e.contains("critical time step"), "{e}");
+    assert!(!out.exists(), "nothing written");
+    let options = sonofrag::sweep::slurm::SlurmOptions {
+        partition: None,
+        time_limit: "01:00:00".into(),
+        cpus_per_task: 1,
+        jobs_per_task: 1,
+        max_parallel: None,
+        binary: cli::bin().into(),
+    };
+    let e = sonofrag::sweep::slurm::write_job(&plan, &file, &out, &options).unwrap_err().to_string();
+    assert!(e.contains("p001_") && e.contains("p002_"), "{e}");
+    assert!(!out.exists(), "--slurm wrote nothing either");
+}
+
+/// `--jobs` (1 … the worker threads) and `--point` are checked before OUT is claimed.
+#[test]
+fn jobs_and_point_are_checked_first() {
+    let dir = temp("jobs");
+    let file = sweep_file(&dir, 1, VELOCITY);
+    let plan = Plan::load(&file).unwrap();
+    let out = dir.join("out");
+    let run =
+        |jobs, only_point| run_sweep(&plan, &out, &SweepOptions { jobs, threads: 2, only_point, ..Default::default() });
+    let e = run(0, None).unwrap_err().to_string();
+    assert!(e.contains("--jobs = 0: allowed 1 to 2"), "{e}");
+    let e = run(3, None).unwrap_err().to_string();
+    assert!(e.contains("--jobs = 3: allowed 1 to 2"), "{e}");
+    let e = run(1, Some(2)).unwrap_err().to_string();
+    assert!(e.contains("--point = 2: allowed 0 to 1"), "{e}");
+    assert!(!out.exists(), "nothing written");
+    // The command: the worker threads are --threads.
+    let o = std::process::Command::new(cli::bin())
+        .args([
+            "--threads".as_ref(),
+            "1".as_ref(),
+            "sweep".as_ref(),
+            file.as_os_str(),
+            "--out".as_ref(),
+            out.as_os_str(),
+        ])
+        .args(["--jobs", "2", "--quiet"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("--jobs = 2: allowed 1 to 1"), "{stderr}");
+    assert!(!out.exists(), "nothing written");
+}
+
+/// A bad sweep file is named once; an unknown key of [set] is reported once, by its path.
+#[test]
+fn parse_errors_name_the_file_and_the_set_key_once() {
+    let dir = temp("parse");
+    let path = dir.join("sweep.toml");
+    std::fs::write(&path, format!("base_scene = {BASE:?}\nrealizations = 1\nrealisations = 2\n")).unwrap();
+    let o = std::process::Command::new(cli::bin())
+        .args(["sweep".as_ref(), path.as_os_str(), "--out".as_ref(), dir.join("out").as_os_str()])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && stderr.contains("realisations"), "{stderr}");
+    assert_eq!(stderr.matches("sweep.toml").count(), 1, "{stderr}");
+    // sweep_file puts the parameters right after [set]: the typo line lands in [set].
+    let typo = sweep_file(&dir, 1, &format!("end.max_tme_s = 1e-5\n{VELOCITY}"));
+    let e = Plan::load(&typo).unwrap_err().to_string();
+    assert!(e.starts_with("1 problem(s)") && e.contains("set.end.max_tme_s: unknown field `max_tme_s`"), "{e}");
 }

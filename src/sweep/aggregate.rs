@@ -18,7 +18,7 @@ use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
 use super::{Plan, Result, SweepError, finished_runs};
 use crate::analysis::stages::damage::pool_damage_maps;
 use crate::analysis::stages::mass::{accumulate_fragment_tables, write_mass_tables};
-use crate::analysis::tables::ANALYSIS_SUMMARY;
+use crate::analysis::tables::{self, ANALYSIS_SUMMARY};
 use crate::record::parquet::{Cell, ColSpec, ColType, Table, TableSpec};
 
 /// The damage map of a point pooled over its realizations.
@@ -146,6 +146,19 @@ pub struct AggregateReport {
     pub lines: Vec<String>,
 }
 
+/// The tables [`aggregate`] writes into `OUT/aggregate/<point_id>/`.
+const POINT_TABLES: [&TableSpec; 5] =
+    [&tables::MASS_DISTRIBUTION, &tables::ASTROM_FIT, &tables::Q3, &tables::Q3_WEIBULL_FIT, &DAMAGE_MAP_POOLED];
+
+/// Removes `dir/<table>.parquet` if it is there.
+fn remove_table(dir: &Path, spec: &TableSpec) -> Result<()> {
+    let path = dir.join(format!("{}.parquet", spec.name));
+    match std::fs::remove_file(&path) {
+        Err(e) if e.kind() != std::io::ErrorKind::NotFound => Err(SweepError(format!("{}: {e}", path.display()))),
+        _ => Ok(()),
+    }
+}
+
 /// Writes `OUT/aggregate/` from the finished runs of a plan.
 pub fn aggregate(plan: &Plan, out: &Path) -> Result<AggregateReport> {
     let rec = |x: crate::record::RecordError| SweepError(format!("aggregate: {x}"));
@@ -156,6 +169,9 @@ pub fn aggregate(plan: &Plan, out: &Path) -> Result<AggregateReport> {
     let mut lines = Vec::new();
     let metrics = summary_metrics();
     let at = |name: &str| metrics.iter().position(|c| c.0 == name);
+    // What an earlier aggregate wrote goes first, so that no table outlives the runs it came
+    // from (runs deleted since, or a failure below): only the files written here are removed.
+    remove_table(&dir, &spec)?;
     let mut table = Table::create(&dir, &spec).map_err(rec)?;
     for point in &plan.points {
         let runs = finished_runs(plan, out, point);
@@ -188,10 +204,17 @@ pub fn aggregate(plan: &Plan, out: &Path) -> Result<AggregateReport> {
             show("broken_beams")
         ));
         table.push(&cells).map_err(rec)?;
+        let pdir = dir.join(&point.id);
+        if pdir.is_dir() {
+            for spec in POINT_TABLES {
+                remove_table(&pdir, spec)?;
+            }
+        }
         if runs.is_empty() {
+            // Emptied, the folder goes too (it fails, and stays, if it holds files of the user's).
+            let _ = std::fs::remove_dir(&pdir);
             continue;
         }
-        let pdir = dir.join(&point.id);
         std::fs::create_dir_all(&pdir).map_err(|x| SweepError(format!("{}: {x}", pdir.display())))?;
         let options = &point.scene.analysis;
         let fragments: Vec<PathBuf> = tables.iter().map(|t| t.join("fragments.parquet")).collect();

@@ -6,22 +6,23 @@
 //!
 //! ```toml
 //! base_scene = "reduced-145.toml"   # relative to the sweep file
-//! realizations = 4                  # per point, >= 1
+//! realizations = 4                  # per point, 1 … 100 000 (10^6 runs in all)
 //! seed = 1                          # base seed of the whole sweep
 //!
 //! [set]                             # optional: merged into every point's scene (a partial scene)
 //! end.max_time_s = 30e-6
 //!
 //! [[parameter]]
-//! key = "particles.impact_velocity_m_per_s"   # a dotted scene key
+//! key = "particles.impact_velocity_m_per_s"   # a dotted scene key (each key once)
 //! label = "v"                                 # optional short name in the point ids
-//! values = [100.0, 175.0, 250.0]              # or start/stop/count (linear, both ends included)
+//! values = [100.0, 175.0, 250.0]              # distinct; or start/stop/count (linear, both ends)
 //! ```
 //!
 //! Layout of an output folder (see docs/decisions.md "Sweeps"):
 //!
 //! ```text
-//! OUT/plan.json                       the resolved points and seeds (a restart must match it)
+//! OUT/plan.json                       the resolved points, seeds and a hash of each point's
+//!                                      scene (a restart must match it)
 //! OUT/runs/<point_id>/r<k>/           one finished run (run::run's folder, summary.json last)
 //! OUT/runs/<point_id>/r<k>.tmp/       a run in progress; on restart continued from its
 //!                                      checkpoint.bin (`run::resume`), else removed and redone
@@ -46,13 +47,19 @@ use serde::{Deserialize, Serialize};
 
 use crate::scene::{Recorder, Scene};
 
+/// Most realizations per point, and most runs of a sweep. No study needs more (the paper's has
+/// 48 runs); the bounds keep a typo such as `realizations = 1e11` from allocating seeds and points
+/// until the memory runs out.
+pub const MAX_REALIZATIONS: usize = 100_000;
+pub const MAX_RUNS: usize = 1_000_000;
+
 /// A sweep file.
 #[derive(Clone, Debug, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct SweepFile {
     /// The base scene, relative to the sweep file.
     pub base_scene: PathBuf,
-    /// Realizations per point (≥ 1).
+    /// Realizations per point, 1 … [`MAX_REALIZATIONS`].
     pub realizations: usize,
     /// Base seed of the sweep; every run's seed derives from it ([`realization_seed`]).
     #[serde(default = "default_seed")]
@@ -143,10 +150,12 @@ pub fn realization_seed(seed: u64, point: usize, realization: usize) -> u64 {
 }
 
 impl SweepFile {
+    /// Reads a sweep file. The errors do not name the file: like every error of [`Plan::load`],
+    /// they are about the file the caller names (`sonofrag sweep` prints it once in front).
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SweepError(format!("{}: expected a readable sweep file ({e})", path.display())))?;
-        Self::from_toml(&text, &path.display().to_string())
+        let text =
+            std::fs::read_to_string(path).map_err(|e| SweepError(format!("expected a readable sweep file ({e})")))?;
+        toml::from_str(&text).map_err(|e| SweepError(format!("not a valid sweep file:\n{e}")))
     }
 
     pub fn from_toml(text: &str, origin: &str) -> Result<Self> {
@@ -172,6 +181,9 @@ impl Parameter {
                 if c == 0 || (c == 1 && a != b) {
                     return err(format!("{name}.count = {c}: expected >= 2 (or 1 with start = stop)"));
                 }
+                if c > MAX_RUNS {
+                    return err(format!("{name}.count = {c}: expected at most {MAX_RUNS} (the most runs of a sweep)"));
+                }
                 Ok((0..c)
                     .map(|i| {
                         let x = if c == 1 { a } else { a + (b - a) * i as f64 / (c - 1) as f64 };
@@ -193,6 +205,30 @@ impl Parameter {
             }
         }
     }
+}
+
+/// The values that occur more than once in a parameter's list, each with the indices where it
+/// does, in the order of first occurrence; numbers compare by value (`120` and `120.0` are the
+/// same point). Grouped through a sorted map: a range may hold up to [`MAX_RUNS`] values.
+fn repeated_values(values: &[toml::Value]) -> Vec<(String, Vec<usize>)> {
+    #[derive(PartialEq, Eq, PartialOrd, Ord)]
+    enum Key {
+        Number(u64),
+        Other(String),
+    }
+    let mut groups: std::collections::BTreeMap<Key, Vec<usize>> = Default::default();
+    for (i, v) in values.iter().enumerate() {
+        let key = match v.as_float().or(v.as_integer().map(|i| i as f64)) {
+            // -0 and 0 are one point.
+            Some(x) => Key::Number(if x == 0.0 { 0 } else { x.to_bits() }),
+            None => Key::Other(v.to_string()),
+        };
+        groups.entry(key).or_default().push(i);
+    }
+    let mut out: Vec<(String, Vec<usize>)> =
+        groups.into_values().filter(|at| at.len() > 1).map(|at| (values[at[0]].to_string(), at)).collect();
+    out.sort_by_key(|(_, at)| at[0]);
+    out
 }
 
 fn sanitize(s: &str) -> String {
@@ -249,6 +285,62 @@ pub fn merge(base: &mut toml::Table, over: &toml::Table) {
     }
 }
 
+/// `key = value, …` of a point's parameters, for its error messages.
+fn describe(values: &[(String, toml::Value)]) -> String {
+    values.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ")
+}
+
+/// Whether the field path `path` (`a.b`, `a.b[2].c`) is `key` or lies inside it.
+fn under(path: &str, key: &str) -> bool {
+    path == key || path.strip_prefix(key).is_some_and(|rest| rest.starts_with(['.', '[']))
+}
+
+/// Whether a table sets the field path `path` (or a value holding it, such as a whole array).
+fn in_table(table: &toml::Table, path: &str) -> bool {
+    let mut t = table;
+    for part in path.split('.') {
+        match t.get(part.split('[').next().unwrap_or(part)) {
+            Some(toml::Value::Table(inner)) => t = inner,
+            Some(_) => return true,
+            None => return false,
+        }
+    }
+    true
+}
+
+/// The field path (`end.max_tme_s`, `particles.sphere[1].radius_m`) of the key or value at byte
+/// `at` of the TOML document `text`: where a parse error of a point's generated scene text
+/// points, as the user would name it.
+fn key_at(text: &str, at: usize) -> Option<String> {
+    use toml::de::{DeTable, DeValue};
+    fn walk(t: &DeTable, at: usize, path: &str) -> Option<String> {
+        for (k, v) in t.iter() {
+            let here = if path.is_empty() { k.get_ref().to_string() } else { format!("{path}.{}", k.get_ref()) };
+            let inner = match v.get_ref() {
+                DeValue::Table(inner) => walk(inner, at, &here),
+                DeValue::Array(items) => items.iter().enumerate().find_map(|(i, item)| match item.get_ref() {
+                    DeValue::Table(inner) => walk(inner, at, &format!("{here}[{i}]")),
+                    _ => None,
+                }),
+                _ => None,
+            };
+            if inner.is_some() {
+                return inner;
+            }
+            if k.span().contains(&at) || v.span().contains(&at) {
+                return Some(here);
+            }
+        }
+        None
+    }
+    walk(DeTable::parse(text).ok()?.get_ref(), at, "")
+}
+
+/// FNV-1a (64 bit) of a text: the fingerprint of a point's scene in plan.json.
+fn fnv1a64(text: &str) -> u64 {
+    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
+}
+
 impl Plan {
     /// Reads a sweep file and its base scene, and resolves and checks every point. Every problem
     /// of every point is reported at once, before anything runs.
@@ -260,8 +352,8 @@ impl Plan {
 
     /// Resolves a parsed sweep file whose relative paths start at `dir`.
     pub fn resolve(file: SweepFile, dir: &Path) -> Result<Self> {
-        if file.realizations == 0 {
-            return err("realizations = 0: expected at least 1");
+        if !(1..=MAX_REALIZATIONS).contains(&file.realizations) {
+            return err(format!("realizations = {}: expected 1 … {MAX_REALIZATIONS}", file.realizations));
         }
         let base_path = dir.join(&file.base_scene);
         let base_text = std::fs::read_to_string(&base_path).map_err(|e| {
@@ -274,16 +366,43 @@ impl Plan {
         let mut problems = Vec::new();
         let mut axes = Vec::new();
         for (n, p) in file.parameters.iter().enumerate() {
+            // A repeated key: the later entry would override the earlier one in every scene while
+            // the point ids and points.parquet still showed the earlier one's values.
+            if let Some(first) = file.parameters[..n].iter().position(|q| q.key == p.key) {
+                problems.push(format!(
+                    "parameter[{n}].key = {:?}: also parameter[{first}]'s key; expected each key once",
+                    p.key
+                ));
+            }
             match p.resolved_values(n) {
-                Ok(v) => axes.push(v),
+                Ok(v) => {
+                    problems.extend(repeated_values(&v).into_iter().map(|(value, at)| {
+                        format!(
+                            "parameter[{n}] ({}): value {value} given {} times (values[{}]); expected distinct \
+                             values (each copy would be the same point again)",
+                            p.key,
+                            at.len(),
+                            at.iter().map(ToString::to_string).collect::<Vec<_>>().join("], values[")
+                        )
+                    }));
+                    axes.push(v);
+                }
                 Err(e) => problems.push(e.0),
             }
         }
         if !problems.is_empty() {
-            return err(problems.join("\n"));
+            return err(format!("{} problem(s) in the sweep:\n{}", problems.len(), problems.join("\n")));
         }
         let specimen = base.get("particles").and_then(|p| p.get("specimen")).is_some();
-        let total: usize = axes.iter().map(Vec::len).product();
+        // Checked before the points are allocated; saturating, so a product beyond usize is refused too.
+        let total = axes.iter().fold(1usize, |n, a| n.saturating_mul(a.len()));
+        let runs = total.saturating_mul(file.realizations);
+        if runs > MAX_RUNS {
+            return err(format!(
+                "realizations × points = {} × {total} = {runs} runs: expected at most {MAX_RUNS}",
+                file.realizations
+            ));
+        }
         let width = (total.saturating_sub(1)).to_string().len().max(3);
         let mut points = Vec::with_capacity(total);
         for index in 0..total {
@@ -308,12 +427,11 @@ impl Plan {
                 id.push_str(&value_label(&v));
                 values.push((p.key.clone(), v));
             }
-            let at = || values.iter().map(|(k, v)| format!("{k} = {v}")).collect::<Vec<_>>().join(", ");
             if !point_problems.is_empty() {
-                problems.push(format!("point {id} ({}): {}", at(), point_problems.join("; ")));
+                problems.push(format!("point {id} ({}): {}", describe(&values), point_problems.join("; ")));
                 continue;
             }
-            let origin = format!("point {id} ({})", at());
+            let origin = format!("point {id} ({})", describe(&values));
             let text = toml::to_string(&tree).map_err(|e| SweepError(format!("{origin}: scene → TOML: {e}")))?;
             // The TOML parser's own message: the generated text's line and byte mean nothing to the
             // user, the point and its parameter values (in `origin`) do.
@@ -333,7 +451,22 @@ impl Plan {
                         points.push(Point { index, id, values, scene, scene_tree: tree });
                     }
                 }
-                Err(e) => problems.push(format!("{origin}: {}", e.message())),
+                Err(e) => match e.span().and_then(|s| key_at(&text, s.start)) {
+                    // A key that no parameter sets comes from [set] or the base scene: the same
+                    // problem at every point, reported once, with its path there.
+                    Some(path) if !file.parameters.iter().any(|p| under(&path, &p.key) || under(&p.key, &path)) => {
+                        let line = if in_table(&file.set, &path) {
+                            format!("set.{path}: {}", e.message())
+                        } else {
+                            format!("base_scene = {}: {path}: {}", base_path.display(), e.message())
+                        };
+                        if !problems.contains(&line) {
+                            problems.push(line);
+                        }
+                    }
+                    Some(path) => problems.push(format!("{origin}: {path}: {}", e.message())),
+                    None => problems.push(format!("{origin}: {}", e.message())),
+                },
             }
         }
         if !problems.is_empty() {
@@ -371,12 +504,31 @@ impl Plan {
         (scene, text)
     }
 
+    /// Builds the scene of each given point (realization 0: its seed and rotation) and reports
+    /// every failure at once. A build makes checks that parsing and validation cannot (the
+    /// specimen and its hash, the overlaps at t = 0, the critical time step); without this, a bad
+    /// point would fail only when its first run started, after the earlier points had run.
+    pub fn check_builds<'a>(&self, points: impl IntoIterator<Item = &'a Point>) -> Result<()> {
+        let mut problems = Vec::new();
+        for p in points {
+            if let Err(e) = crate::scene::build(&self.scene(p, 0).0) {
+                let list: Vec<String> = e.0.iter().map(ToString::to_string).collect();
+                problems.push(format!("point {} ({}): {}", p.id, describe(&p.values), list.join("; ")));
+            }
+        }
+        if problems.is_empty() {
+            Ok(())
+        } else {
+            err(format!("{} problem(s) in the sweep:\n{}", problems.len(), problems.join("\n")))
+        }
+    }
+
     /// The number of runs.
     pub fn total_runs(&self) -> usize {
         self.points.len() * self.file.realizations
     }
 
-    /// The JSON of `plan.json`: points, values and seeds.
+    /// The JSON of `plan.json`: points, values, seeds and a hash of each point's scene.
     pub fn to_json(&self) -> serde_json::Value {
         let points: Vec<serde_json::Value> = self
             .points
@@ -388,11 +540,16 @@ impl Plan {
                     .map(|(k, v)| (k.clone(), serde_json::to_value(v).unwrap_or(serde_json::Value::Null)))
                     .collect();
                 let seeds: Vec<u64> = (0..self.file.realizations).map(|k| self.seed(p.index, k)).collect();
-                serde_json::json!({"index": p.index, "id": p.id, "values": values, "seeds": seeds})
+                // toml::Table is sorted by key, so the text (and the hash) is deterministic.
+                let scene = toml::to_string(&p.scene_tree).unwrap_or_default();
+                let scene_hash = crate::specimen::file::hash_string(fnv1a64(&scene));
+                serde_json::json!({"index": p.index, "id": p.id, "values": values, "seeds": seeds, "scene_hash": scene_hash})
             })
             .collect();
         serde_json::json!({
             "seed_formula": "splitmix64(splitmix64(splitmix64(seed) ^ point_index) ^ realization_index) >> 1",
+            "scene_hash_of": "the point's scene as TOML text (base scene, then [set], then the point's values; \
+                              before each realization's seed, name and rotation)",
             "seed": self.file.seed,
             "realizations": self.file.realizations,
             "random_rotation": self.specimen,
@@ -424,7 +581,7 @@ pub fn is_finished(dir: &Path) -> bool {
 /// Options of [`run_sweep`].
 #[derive(Clone, Debug, Default)]
 pub struct SweepOptions {
-    /// Realizations run at once (0: 1).
+    /// Realizations run at once, 1 … threads (each gets threads/jobs worker threads).
     pub jobs: usize,
     /// Total worker threads shared by the jobs (0: rayon's current pool size).
     pub threads: usize,
@@ -463,9 +620,10 @@ pub fn claim_out(plan: &Plan, out: &Path) -> Result<()> {
     let plan_path = out.join("plan.json");
     match std::fs::read_to_string(&plan_path) {
         Ok(old) if old != plan_json => err(format!(
-            "{}: the output folder holds another sweep (its plan.json differs: other points, seeds or \
-             realizations); expected the same sweep file or a fresh --out",
-            out.display()
+            "{}: the output folder holds another sweep (its plan.json differs: {}); expected the same sweep \
+             file, [set] and base scene as its runs, or a fresh --out",
+            out.display(),
+            plan_differences(&old, &plan.to_json()).join("; ")
         )),
         Ok(_) => Ok(()),
         // Array tasks may start together: each writes the same text through its own temporary.
@@ -473,10 +631,72 @@ pub fn claim_out(plan: &Plan, out: &Path) -> Result<()> {
     }
 }
 
+/// What differs between the text of an old plan.json and a plan's JSON, for the refusal.
+fn plan_differences(old: &str, new: &serde_json::Value) -> Vec<String> {
+    let Ok(old) = serde_json::from_str::<serde_json::Value>(old) else {
+        return vec!["it is not valid JSON".into()];
+    };
+    let few = |ids: &[String]| {
+        let more = if ids.len() > 3 { format!(" and {} more", ids.len() - 3) } else { String::new() };
+        format!("{}{more}", ids[..ids.len().min(3)].join(", "))
+    };
+    let mut out = Vec::new();
+    for key in ["seed", "realizations", "random_rotation"] {
+        if old[key] != new[key] {
+            out.push(format!("{key} = {} there, {} now", old[key], new[key]));
+        }
+    }
+    let none = Vec::new();
+    let (a, b) = (old["points"].as_array().unwrap_or(&none), new["points"].as_array().unwrap_or(&none));
+    let id = |p: &serde_json::Value| p["id"].as_str().unwrap_or("?").to_string();
+    let differ = |field: &str| -> Vec<String> {
+        a.iter().zip(b).filter(|(x, y)| x[field] != y[field]).map(|(x, _)| id(x)).collect()
+    };
+    if a.len() != b.len() || !differ("id").is_empty() {
+        let (x, y): (Vec<String>, Vec<String>) = (a.iter().map(id).collect(), b.iter().map(id).collect());
+        out.push(format!("other points ({} there: {}; {} now: {})", x.len(), few(&x), y.len(), few(&y)));
+    } else {
+        for (field, what) in [("values", "the values"), ("seeds", "the seeds")] {
+            let d = differ(field);
+            // Other seeds follow from another seed or count of realizations, named above.
+            if !d.is_empty() && (field != "seeds" || out.is_empty()) {
+                out.push(format!("{what} of point(s) {}", few(&d)));
+            }
+        }
+        if a.iter().any(|p| p["scene_hash"].is_null()) {
+            out.push(
+                "it records no scene per point (an older sonofrag wrote it; if the base scene and [set] are \
+                 unchanged since its runs, remove plan.json and run again)"
+                    .into(),
+            );
+        } else {
+            let d = differ("scene_hash");
+            if !d.is_empty() {
+                out.push(format!(
+                    "the scene of point(s) {} (the sweep file's [set] or the base scene changed)",
+                    few(&d)
+                ));
+            }
+        }
+    }
+    if out.is_empty() {
+        out.push("its text".into());
+    }
+    out
+}
+
 /// Runs every unfinished realization of a plan into `out` (see the module docs for the layout).
 pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<SweepReport> {
     let io = |p: &Path, e: std::io::Error| SweepError(format!("{}: {e}", p.display()));
-    claim_out(plan, out)?;
+    // Every check before OUT is claimed: a refused command leaves no plan.json or runs/ behind.
+    let threads = if options.threads == 0 { rayon::current_num_threads() } else { options.threads };
+    if !(1..=threads).contains(&options.jobs) {
+        return err(format!(
+            "--jobs = {}: allowed 1 to {threads}, the worker threads (--threads): each of the J runs at \
+             once gets threads/J of them",
+            options.jobs
+        ));
+    }
     if let Some(i) = options.only_point
         && i >= plan.points.len()
     {
@@ -486,11 +706,15 @@ pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<Swee
             plan.points.len()
         ));
     }
+    let selected = plan.points.iter().filter(|p| options.only_point.is_none_or(|i| i == p.index));
+    // A restart does not build again the points whose runs are all finished.
+    plan.check_builds(selected.clone().filter(|p| finished_runs(plan, out, p).len() < plan.file.realizations))?;
+    claim_out(plan, out)?;
     let start = std::time::Instant::now();
     let total = if options.only_point.is_some() { plan.file.realizations } else { plan.total_runs() };
     let mut report = SweepReport { total, ..Default::default() };
     let mut pending = Vec::new();
-    for p in plan.points.iter().filter(|p| options.only_point.is_none_or(|i| i == p.index)) {
+    for p in selected {
         for k in 0..plan.file.realizations {
             let tmp = tmp_dir(out, p, k);
             // A killed or interrupted run with a checkpoint is continued (run_one), not redone.
@@ -505,8 +729,7 @@ pub fn run_sweep(plan: &Plan, out: &Path, options: &SweepOptions) -> Result<Swee
             }
         }
     }
-    let jobs = options.jobs.max(1).min(pending.len().max(1));
-    let threads = if options.threads == 0 { rayon::current_num_threads() } else { options.threads };
+    let jobs = options.jobs.min(pending.len().max(1));
     let per_job = (threads / jobs).max(1);
     let bar = if options.progress {
         indicatif::ProgressBar::new(report.total as u64)

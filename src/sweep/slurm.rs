@@ -46,8 +46,9 @@ impl SlurmOptions {
         if self.cpus_per_task == 0 {
             return bad("slurm-cpus-per-task", &self.cpus_per_task, "an integer ≥ 1");
         }
-        if self.jobs_per_task == 0 {
-            return bad("jobs", &self.jobs_per_task, "an integer ≥ 1");
+        // A task's realizations share its cores (RAYON_NUM_THREADS), threads/jobs each.
+        if !(1..=self.cpus_per_task).contains(&self.jobs_per_task) {
+            return bad("jobs", &self.jobs_per_task, &format!("1 to {} (--slurm-cpus-per-task)", self.cpus_per_task));
         }
         if self.max_parallel == Some(0) {
             return bad("slurm-max-parallel", &0, "an integer ≥ 1");
@@ -85,6 +86,8 @@ pub fn write_job(plan: &Plan, sweep_path: &Path, out: &Path, options: &SlurmOpti
         return Err(SweepError("the sweep has no point: nothing to submit".into()));
     }
     let io = |p: &Path, e: std::io::Error| SweepError(format!("{}: {e}", p.display()));
+    // Every point's scene builds, or the tasks of the bad points would fail after the others ran.
+    plan.check_builds(&plan.points)?;
     super::claim_out(plan, out)?;
     let abs = |p: &Path| std::path::absolute(p).map_err(|e| io(p, e));
     let out_abs = abs(out)?;
@@ -253,6 +256,11 @@ mod tests {
         assert!(ok.validate().is_ok());
         let e = SlurmOptions { cpus_per_task: 0, ..ok.clone() }.validate().unwrap_err().0;
         assert!(e.contains("--slurm-cpus-per-task = 0"), "{e}");
+        // More realizations at once than the task has cores, or none.
+        let e = SlurmOptions { jobs_per_task: 3, ..ok.clone() }.validate().unwrap_err().0;
+        assert!(e.contains("--jobs = 3: allowed 1 to 2"), "{e}");
+        let e = SlurmOptions { jobs_per_task: 0, ..ok.clone() }.validate().unwrap_err().0;
+        assert!(e.contains("--jobs = 0"), "{e}");
         let e = SlurmOptions { time_limit: "soon".into(), ..ok.clone() }.validate().unwrap_err().0;
         assert!(e.contains("--slurm-time = soon"), "{e}");
         let e = SlurmOptions { partition: Some("a;rm".into()), ..ok }.validate().unwrap_err().0;
