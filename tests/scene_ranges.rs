@@ -174,12 +174,97 @@ fn shipped_scenes_still_pass() {
     let mut checked = 0;
     for entry in std::fs::read_dir(dir).unwrap() {
         let path = entry.unwrap().path();
-        if path.extension().is_some_and(|x| x == "toml") {
-            if let Ok(s) = Scene::load(&path) {
-                validate(&s).unwrap_or_else(|e| panic!("{}:\n{e}", path.display()));
-                checked += 1;
-            }
+        if path.extension().is_some_and(|x| x == "toml")
+            && let Ok(s) = Scene::load(&path)
+        {
+            validate(&s).unwrap_or_else(|e| panic!("{}:\n{e}", path.display()));
+            checked += 1;
         }
     }
     assert!(checked >= 5, "{checked} scenes");
+}
+
+/// The errors of a scene that does not even parse.
+fn parse_errors(text: &str) -> SceneErrors {
+    Scene::from_toml(text, "r.toml").expect_err("the scene must not parse")
+}
+
+/// The 1-based line of the first line of `text` that starts with `prefix`.
+fn line_of(text: &str, prefix: &str) -> usize {
+    text.lines().position(|l| l.starts_with(prefix)).unwrap_or_else(|| panic!("no {prefix}")) + 1
+}
+
+#[test]
+fn every_unknown_key_is_reported_with_the_range_problems_of_the_rest() {
+    // Two misspelt keys, the first in the file in [particles], the second in [output] (which
+    // serde meets first: it visits the tables in key order), and one value out of range.
+    let text =
+        scene("impact_velocity_m_s = 3", "[material]\nparticle_poisson_ratio = 0.7\n[output]\nfinal_stat = true\n");
+    let e = parse_errors(&text);
+    let unknown = e.get("particles.impact_velocity_m_s").unwrap_or_else(|| panic!("{e}"));
+    assert_eq!(unknown.value, "3");
+    assert_eq!(
+        unknown.location.as_deref(),
+        Some(format!("r.toml line {}, column 1", line_of(&text, "impact_")).as_str())
+    );
+    assert!(unknown.allowed.contains("did you mean `impact_velocity_m_per_s`?"), "{e}");
+    let unknown = e.get("output.final_stat").unwrap_or_else(|| panic!("{e}"));
+    assert_eq!(unknown.value, "true");
+    assert_eq!(
+        unknown.location.as_deref(),
+        Some(format!("r.toml line {}, column 1", line_of(&text, "final_")).as_str())
+    );
+    assert!(unknown.allowed.contains("did you mean `final_state`?"), "{e}");
+    assert_error(&e, "material.particle_poisson_ratio", "0.7", &["(−1, 0.5)"]);
+    let range = e.get("material.particle_poisson_ratio").unwrap();
+    assert_eq!(range.location.as_deref(), Some(format!("r.toml line {}", line_of(&text, "particle_poisson")).as_str()));
+    assert_eq!(e.0.len(), 3, "{e}");
+    // In the order of the file, the keys first.
+    assert_eq!(e.0[0].field, "particles.impact_velocity_m_s", "{e}");
+    assert_eq!(e.0[1].field, "output.final_stat", "{e}");
+    // The printed form names the field and the value, not "(scene TOML)".
+    let printed = e.to_string();
+    assert!(printed.contains("3 problem(s)"), "{printed}");
+    assert!(printed.contains(": output.final_stat = true: expected a known key"), "{printed}");
+    assert!(!printed.contains("(scene TOML)"), "{printed}");
+}
+
+#[test]
+fn an_unknown_enum_value_is_reported_beside_an_unknown_key() {
+    let text =
+        scene("", "[output]\nrecorders = [\"mcap\", \"hdf5\"]\nfinal_stat = true\n[target]\nkind = \"wobbly\"\n");
+    let e = parse_errors(&text);
+    let rec = e.get("output.recorders[1]").unwrap_or_else(|| panic!("{e}"));
+    assert_eq!(rec.value, "\"hdf5\"");
+    assert!(rec.allowed.contains("`mcap`") && rec.allowed.contains("`analysis`"), "{e}");
+    let line = line_of(&text, "recorders");
+    assert!(rec.location.as_deref().unwrap().starts_with(&format!("r.toml line {line}, column ")), "{e}");
+    let kind = e.get("target.kind").unwrap_or_else(|| panic!("{e}"));
+    assert_eq!(kind.value, "\"wobbly\"");
+    assert!(kind.allowed.contains("`vibrating`"), "{e}");
+    let key = e.get("output.final_stat").unwrap_or_else(|| panic!("{e}"));
+    assert!(key.allowed.contains("did you mean `final_state`?"), "{e}");
+    // With a type error the scene's values are not all known: no range checks, just these three.
+    assert_eq!(e.0.len(), 3, "{e}");
+}
+
+#[test]
+fn check_prints_every_unknown_key_and_range_problem() {
+    let dir = std::path::Path::new(env!("CARGO_TARGET_TMPDIR")).join("scene_ranges");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("unknown.toml");
+    let text = scene("impact_velocity_m_s = 3", "[output]\nfinal_stat = true\ncheckpoint_interval_s = -1.0\n");
+    std::fs::write(&path, &text).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_sonofrag")).arg("check").arg(&path).output().unwrap();
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("3 problem(s)"), "{stderr}");
+    let at = |prefix: &str| format!("{} line {}", path.display(), line_of(&text, prefix));
+    for (prefix, entry) in [
+        ("impact_", ", column 1: particles.impact_velocity_m_s = 3"),
+        ("final_", ", column 1: output.final_stat = true"),
+        ("checkpoint_", ": output.checkpoint_interval_s = -1"),
+    ] {
+        assert!(stderr.contains(&format!("{}{entry}", at(prefix))), "{entry}:\n{stderr}");
+    }
 }

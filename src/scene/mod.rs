@@ -6,10 +6,12 @@
 //! each naming the field, the value and the allowed range.
 
 mod build;
+mod collect;
 mod locate;
 mod validate;
 
 pub use build::{BuiltScene, build};
+pub use collect::MAX_PROBLEMS;
 pub use locate::{Location, locate};
 pub use validate::{SceneError, SceneErrors, fmt_number, validate};
 
@@ -500,11 +502,13 @@ impl Output {
 
 impl Scene {
     /// Parses a scene from TOML text. `origin` names the file in error messages.
+    ///
+    /// A syntax error is reported alone. Otherwise every unknown key and type error is reported
+    /// at once (up to [`MAX_PROBLEMS`]), each with its line, dotted path and value, an unknown key
+    /// with the nearest known key; when they are all unknown keys, the range problems of the rest
+    /// of the scene (`validate`) follow.
     pub fn from_toml(text: &str, origin: &str) -> Result<Self, SceneErrors> {
-        let mut scene: Self =
-            toml::from_str(text).map_err(|e| SceneErrors::single(SceneError::parse(origin, text, &e)))?;
-        scene.source = Some(SceneSource { origin: origin.to_string(), text: text.into() });
-        Ok(scene)
+        collect::parse(text, origin)
     }
 
     /// Reads and parses a scene file.

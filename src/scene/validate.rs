@@ -41,15 +41,19 @@ impl SceneError {
     }
 }
 
-/// For serde's "unknown field `x`, expected one of `a`, `b`, …": the known key closest to `x` by
-/// edit distance, when it is close enough to be a likely typo (at most half of `x`'s length).
-fn nearest_known_key(message: &str) -> Option<String> {
+/// For serde's "unknown field `x`, expected one of `a`, `b`, …" (or "expected `a`", "expected
+/// `a` or `b`"): the known key closest to `x` by edit distance, when it is close enough to be a
+/// likely typo (at most half of `x`'s length).
+pub(super) fn nearest_known_key(message: &str) -> Option<String> {
     let rest = message.strip_prefix("unknown field `")?;
     let (unknown, rest) = rest.split_once('`')?;
-    let known = rest.split_once("expected one of ")?.1;
+    let known = rest.split_once("expected ")?.1;
+    let known = known.strip_prefix("one of ").unwrap_or(known);
     known
         .split(", ")
+        .flat_map(|k| k.split(" or "))
         .map(|k| k.trim_matches('`'))
+        .filter(|k| !k.is_empty())
         .map(|k| (edit_distance(unknown, k), k))
         .min()
         .filter(|(d, _)| *d <= unknown.chars().count().div_ceil(2))
