@@ -47,8 +47,13 @@ fn finished_run(dir: &Path, name: &str, extra: &[&str]) -> PathBuf {
 
 /// A run far longer than any test, started in `out`; returns once its status file is there.
 fn start_long_run(dir: &Path, out: &Path, extra: &[&str]) -> Child {
+    start_long_run_with(dir, out, extra, "")
+}
+
+/// [`start_long_run`] with extra `[output]` lines in its scene.
+fn start_long_run_with(dir: &Path, out: &Path, extra: &[&str], output: &str) -> Child {
     let scene = dir.join("long.toml");
-    std::fs::write(&scene, small_breaking_scene("time_s = 1e-3", "")).unwrap();
+    std::fs::write(&scene, small_breaking_scene("time_s = 1e-3", output)).unwrap();
     let mut child = Command::new(bin())
         .args(["--threads", "1"])
         .args(impact_args(&scene, out, extra))
@@ -322,21 +327,8 @@ fn threads_are_bounded() {
 fn an_interrupt_points_to_resume_only_when_a_checkpoint_was_left() {
     let dir = out_dir("interrupt-hint");
     for (name, output, resumable) in [("ck", "", true), ("nock", "checkpoint_interval_s = 0.0", false)] {
-        let scene = dir.join(format!("{name}.toml"));
-        std::fs::write(&scene, small_breaking_scene("time_s = 1e-3", output)).unwrap();
         let out = dir.join(name);
-        let child = Command::new(bin())
-            .args(["--threads", "1"])
-            .args(impact_args(&scene, &out, &[]))
-            .stdout(Stdio::null())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let t0 = Instant::now();
-        while !out.join("run.status.json").is_file() {
-            assert!(t0.elapsed() < Duration::from_secs(60), "{name}: the run did not start");
-            std::thread::sleep(Duration::from_millis(20));
-        }
+        let child = start_long_run_with(&dir, &out, &[], output);
         std::thread::sleep(Duration::from_millis(300));
         sigint(&child);
         let o = child.wait_with_output().unwrap();

@@ -201,20 +201,17 @@ fn every_unknown_key_is_reported_with_the_range_problems_of_the_rest() {
     let text =
         scene("impact_velocity_m_s = 3", "[material]\nparticle_poisson_ratio = 0.7\n[output]\nfinal_stat = true\n");
     let e = parse_errors(&text);
-    let unknown = e.get("particles.impact_velocity_m_s").unwrap_or_else(|| panic!("{e}"));
-    assert_eq!(unknown.value, "3");
-    assert_eq!(
-        unknown.location.as_deref(),
-        Some(format!("r.toml line {}, column 1", line_of(&text, "impact_")).as_str())
-    );
-    assert!(unknown.allowed.contains("did you mean `impact_velocity_m_per_s`?"), "{e}");
-    let unknown = e.get("output.final_stat").unwrap_or_else(|| panic!("{e}"));
-    assert_eq!(unknown.value, "true");
-    assert_eq!(
-        unknown.location.as_deref(),
-        Some(format!("r.toml line {}, column 1", line_of(&text, "final_")).as_str())
-    );
-    assert!(unknown.allowed.contains("did you mean `final_state`?"), "{e}");
+    // Each unknown key: its value as written, its line (column 1) and the nearest known key.
+    for (field, value, line_prefix, known) in [
+        ("particles.impact_velocity_m_s", "3", "impact_", "impact_velocity_m_per_s"),
+        ("output.final_stat", "true", "final_", "final_state"),
+    ] {
+        let unknown = e.get(field).unwrap_or_else(|| panic!("{field}: {e}"));
+        assert_eq!(unknown.value, value);
+        let at = format!("r.toml line {}, column 1", line_of(&text, line_prefix));
+        assert_eq!(unknown.location.as_deref(), Some(at.as_str()));
+        assert!(unknown.allowed.contains(&format!("did you mean `{known}`?")), "{e}");
+    }
     assert_error(&e, "material.particle_poisson_ratio", "0.7", &["(−1, 0.5)"]);
     let range = e.get("material.particle_poisson_ratio").unwrap();
     assert_eq!(range.location.as_deref(), Some(format!("r.toml line {}", line_of(&text, "particle_poisson")).as_str()));
