@@ -9,6 +9,7 @@ pub mod bench;
 pub mod bus;
 pub mod calibrate;
 pub mod engine;
+pub mod hash;
 pub mod modes;
 pub mod output;
 pub mod progress;

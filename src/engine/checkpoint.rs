@@ -76,17 +76,15 @@ impl fmt::Display for CheckpointError {
 
 impl std::error::Error for CheckpointError {}
 
-/// FNV-1a, 64 bits (the hash the specimen files use for their content hash).
-struct Fnv(u64);
+/// [`crate::hash::Fnv1a64`] over the engine's values, little-endian.
+struct Fnv(crate::hash::Fnv1a64);
 
 impl Fnv {
     fn new() -> Self {
-        Fnv(0xcbf2_9ce4_8422_2325)
+        Fnv(crate::hash::Fnv1a64::new())
     }
     fn bytes(&mut self, b: &[u8]) {
-        for &x in b {
-            self.0 = (self.0 ^ x as u64).wrapping_mul(0x0000_0100_0000_01b3);
-        }
+        self.0.bytes(b);
     }
     fn u64(&mut self, x: u64) {
         self.bytes(&x.to_le_bytes());
@@ -152,7 +150,7 @@ fn fingerprint(sim: &Simulation) -> [u64; 6] {
     // Debug of f64 is the shortest text that reads back to the same bits, so the text of the
     // physics changes exactly when some parameter does.
     h[5].bytes(format!("{:?}", sim.physics).as_bytes());
-    h.map(|x| x.0)
+    h.map(|x| x.0.0)
 }
 
 fn scheme_code(s: Scheme) -> u8 {

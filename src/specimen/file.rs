@@ -59,19 +59,9 @@ pub struct SpecimenFile {
 /// `sonofrag-specimen-v1`, then N_p (u64), radius_m, x_m, y_m, z_m (f64 each, column by
 /// column), N_b (u64), i, j (u32 each), then per optional threshold column a flag byte (0/1)
 /// followed by its f64 values. FNV-1a is not cryptographic: it guards against corruption and
-/// identifies a specimen, it does not authenticate one. It needs no dependency and hashes the
-/// paper-size specimen (~4 MB) in a few milliseconds.
+/// identifies a specimen, it does not authenticate one ([`crate::hash`]).
 pub fn content_hash(s: &Specimen) -> u64 {
-    struct Fnv(u64);
-    impl Fnv {
-        fn bytes(&mut self, b: &[u8]) {
-            for &x in b {
-                self.0 ^= x as u64;
-                self.0 = self.0.wrapping_mul(0x0000_0100_0000_01b3);
-            }
-        }
-    }
-    let mut h = Fnv(0xcbf2_9ce4_8422_2325);
+    let mut h = crate::hash::Fnv1a64::new();
     h.bytes(b"sonofrag-specimen-v1");
     h.bytes(&(s.n_particles() as u64).to_le_bytes());
     for r in &s.radius_m {

@@ -336,11 +336,6 @@ fn key_at(text: &str, at: usize) -> Option<String> {
     walk(DeTable::parse(text).ok()?.get_ref(), at, "")
 }
 
-/// FNV-1a (64 bit) of a text: the fingerprint of a point's scene in plan.json.
-fn fnv1a64(text: &str) -> u64 {
-    text.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ b as u64).wrapping_mul(0x0000_0100_0000_01b3))
-}
-
 impl Plan {
     /// Reads a sweep file and its base scene, and resolves and checks every point. Every problem
     /// of every point is reported at once, before anything runs.
@@ -542,7 +537,7 @@ impl Plan {
                 let seeds: Vec<u64> = (0..self.file.realizations).map(|k| self.seed(p.index, k)).collect();
                 // toml::Table is sorted by key, so the text (and the hash) is deterministic.
                 let scene = toml::to_string(&p.scene_tree).unwrap_or_default();
-                let scene_hash = crate::specimen::file::hash_string(fnv1a64(&scene));
+                let scene_hash = crate::specimen::file::hash_string(crate::hash::fnv1a64(scene.as_bytes()));
                 serde_json::json!({"index": p.index, "id": p.id, "values": values, "seeds": seeds, "scene_hash": scene_hash})
             })
             .collect();
