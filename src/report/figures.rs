@@ -632,14 +632,13 @@ fn fmd_series(sweep: &Sweep, p: &SweepPoint, label: String, colour: usize) -> Op
     let mut data = Series::with_errors(label, points.clone()).colour(colour);
     data.line = false;
     let mut out = vec![data];
-    let fit = read_table(&dir.join("astrom_fit.parquet")).ok();
-    let row = fit.as_ref().and_then(|t| (0..t.rows).find(|&k| t.text("fit").is_some_and(|c| c[k] == "tau_fixed")));
-    let (Some(fit), Some(k)) = (fit, row) else {
-        return Some((out, Some("no astrom_fit table".into())));
+    let (fit, k) = match astrom_row(sweep, p, "tau_fixed") {
+        Ok(row) => row,
+        Err(why) => return Some((out, Some(why))),
     };
     let status = fit.text("status").map_or("?", |c| c[k].as_str());
     if status != "ok" {
-        return Some((out, Some(status.trim_start_matches("analysis: fit: ").to_string())));
+        return Some((out, Some(status.to_string())));
     }
     let get = |name: &str| fit.num(name).map_or(f64::NAN, |c| c[k]);
     let (a, b, t, m0, m1) = (get("amplitude"), get("beta"), get("tau"), get("m0"), get("m1"));
@@ -653,17 +652,24 @@ fn fmd_series(sweep: &Sweep, p: &SweepPoint, label: String, colour: usize) -> Op
     Some((out, None))
 }
 
-/// The status of a point's pooled Åström fit `fit` (`tau_fixed`, `tau_free`) when it failed;
-/// None when it is ok.
+/// A point's pooled astrom_fit table and the row of fit `fit` (`tau_fixed`, `tau_free`), or why
+/// there is none.
+fn astrom_row(sweep: &Sweep, p: &SweepPoint, fit: &str) -> std::result::Result<(super::data::Table, usize), String> {
+    let t = read_table(&sweep.aggregate_dir(p).join("astrom_fit.parquet")).map_err(|_| "no astrom_fit table")?;
+    let k = (0..t.rows)
+        .find(|&k| t.text("fit").is_some_and(|c| c[k] == fit))
+        .ok_or_else(|| format!("no {fit} row in astrom_fit"))?;
+    Ok((t, k))
+}
+
+/// The status of a point's pooled Åström fit `fit` when it failed; None when it is ok.
 fn failed_fit(sweep: &Sweep, p: &SweepPoint, fit: &str) -> Option<String> {
-    let Ok(t) = read_table(&sweep.aggregate_dir(p).join("astrom_fit.parquet")) else {
-        return Some("no astrom_fit table".into());
-    };
-    let Some(k) = (0..t.rows).find(|&k| t.text("fit").is_some_and(|c| c[k] == fit)) else {
-        return Some(format!("no {fit} row in astrom_fit"));
+    let (t, k) = match astrom_row(sweep, p, fit) {
+        Ok(row) => row,
+        Err(why) => return Some(why),
     };
     let status = t.text("status").map_or("?", |c| c[k].as_str());
-    (status != "ok").then(|| status.trim_start_matches("analysis: fit: ").to_string())
+    (status != "ok").then(|| status.to_string())
 }
 
 fn fig8(s: &Study) -> FigOut {
