@@ -6,7 +6,7 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use sonofrag::engine::beam::{self, BeamDeformation, BeamLoad, BeamSection, CompressionRule};
+use sonofrag::engine::beam::{self, BeamDeformation, BeamLoad, BeamSection, BendingMeasure, FailureRule};
 use sonofrag::engine::math::{Quat, Vec3, quat_from_rotation_vector, rotation_matrix};
 use sonofrag::engine::simulation::Simulation;
 use sonofrag::engine::state::{Beams, FailureMode, Particles};
@@ -428,7 +428,7 @@ fn failure_criterion_combines_both_terms() {
             &rot(Vec3::new(0.0, theta_i, 0.0)),
             &rot(Vec3::new(0.0, 0.0, theta_j)),
         );
-        beam::failure_terms(&def, eps_th, theta_th, CompressionRule::Symmetric)
+        beam::failure_terms(&def, eps_th, theta_th, &FailureRule::AS_PRINTED)
     };
     let t = at(0.6 * eps_th, 0.3 * theta_th, -0.65 * theta_th);
     assert!((t.strain_term - 0.36).abs() < 1e-12 && (t.bending_term - 0.65).abs() < 1e-12, "{t:?}");
@@ -442,11 +442,13 @@ fn failure_criterion_combines_both_terms() {
 
 const EPS_TH: f64 = 0.02;
 const THETA_TH: f64 = 0.05236;
+/// The `[failure]` lines of the printed rule.
+const SYMMETRIC: &str = r#"compression = "symmetric""#;
 
 /// Two spheres of diameter L, bonded, with loads on each; Verlet; viscous relaxation at
 /// `damping_per_s`. Returns the simulation with dt = `dt_fraction` × the critical step.
 fn two_particle_sim(
-    compression: &str,
+    failure_toml: &str,
     fixed_i: bool,
     load_i: ([f64; 3], [f64; 3]),
     load_j: ([f64; 3], [f64; 3]),
@@ -479,7 +481,7 @@ beam_youngs_modulus_pa = {E}
 beam_shear_modulus_pa = {G}
 beam_diameter_m = {D}
 [failure]
-compression = "{compression}"
+{failure_toml}
 [interactions]
 particle_contact = false
 plate_contact = false
@@ -529,7 +531,7 @@ struct Broke {
     at: BeamDeformation,
 }
 
-fn run_to_failure(sim: &mut Simulation, rule: CompressionRule, max_steps: u64) -> Option<Broke> {
+fn run_to_failure(sim: &mut Simulation, rule: &FailureRule, max_steps: u64) -> Option<Broke> {
     let mut before = current_def(sim);
     for _ in 0..max_steps {
         sim.step().unwrap();
@@ -567,8 +569,8 @@ fn tension_breaks_at_strain_threshold_within_one_step() {
     // Static strain 1.5 ε_th, so the beam must cross ε_th on its way there.
     let f = 1.5 * EPS_TH * c.ea_l * L;
     let mut sim =
-        two_particle_sim("symmetric", true, ([0.0; 3], [0.0; 3]), ([f, 0.0, 0.0], [0.0; 3]), 4.0 * axial_omega(), 0.2);
-    let broke = run_to_failure(&mut sim, CompressionRule::Symmetric, 20_000).expect("the beam must break");
+        two_particle_sim(SYMMETRIC, true, ([0.0; 3], [0.0; 3]), ([f, 0.0, 0.0], [0.0; 3]), 4.0 * axial_omega(), 0.2);
+    let broke = run_to_failure(&mut sim, &FailureRule::AS_PRINTED, 20_000).expect("the beam must break");
     let increment = broke.at.strain - broke.before.strain;
     println!(
         "tension: broke at step {} with ε = {:.6e} (ε_th = {EPS_TH}), previous step ε = {:.6e}, increment {:.2e}",
@@ -595,8 +597,8 @@ fn bending_breaks_at_angle_threshold_within_one_step() {
     let m = 3000.0 * 4.0 / 3.0 * std::f64::consts::PI * (0.5 * L).powi(3);
     let omega = (c.k2 / (0.4 * m * (0.5 * L).powi(2))).sqrt();
     let mut sim =
-        two_particle_sim("symmetric", false, ([0.0; 3], [0.0, 0.0, -t]), ([0.0; 3], [0.0, 0.0, t]), 4.0 * omega, 0.2);
-    let broke = run_to_failure(&mut sim, CompressionRule::Symmetric, 20_000).expect("the beam must break");
+        two_particle_sim(SYMMETRIC, false, ([0.0; 3], [0.0, 0.0, -t]), ([0.0; 3], [0.0, 0.0, t]), 4.0 * omega, 0.2);
+    let broke = run_to_failure(&mut sim, &FailureRule::AS_PRINTED, 20_000).expect("the beam must break");
     let theta = |d: &BeamDeformation| d.phi[0].norm().max(d.phi[1].norm());
     let increment = theta(&broke.at) - theta(&broke.before);
     println!(
@@ -619,8 +621,8 @@ fn compression_breaks_only_under_the_symmetric_rule() {
     let c = closed();
     let f = -1.5 * EPS_TH * c.ea_l * L;
     let load_j = ([f, 0.0, 0.0], [0.0; 3]);
-    let mut sim = two_particle_sim("symmetric", true, ([0.0; 3], [0.0; 3]), load_j, 4.0 * axial_omega(), 0.2);
-    let broke = run_to_failure(&mut sim, CompressionRule::Symmetric, 20_000).expect("symmetric: must break");
+    let mut sim = two_particle_sim(SYMMETRIC, true, ([0.0; 3], [0.0; 3]), load_j, 4.0 * axial_omega(), 0.2);
+    let broke = run_to_failure(&mut sim, &FailureRule::AS_PRINTED, 20_000).expect("symmetric: must break");
     let increment = broke.before.strain - broke.at.strain;
     println!(
         "compression, symmetric: broke at step {} with ε = {:.6e}, previous {:.6e}",
@@ -630,13 +632,118 @@ fn compression_breaks_only_under_the_symmetric_rule() {
     assert!(-EPS_TH - broke.at.strain <= increment && increment < 0.05 * EPS_TH);
 
     // Tension only: the same load compresses the beam to its static −1.5 ε_th and it holds.
-    let mut sim = two_particle_sim("tension_only", true, ([0.0; 3], [0.0; 3]), load_j, 4.0 * axial_omega(), 0.2);
-    assert!(run_to_failure(&mut sim, CompressionRule::TensionOnly, 3000).is_none());
+    let mut sim = two_particle_sim(
+        r#"compression = "tension_only""#,
+        true,
+        ([0.0; 3], [0.0; 3]),
+        load_j,
+        4.0 * axial_omega(),
+        0.2,
+    );
+    assert!(run_to_failure(&mut sim, &FailureRule::TENSION_ONLY, 3000).is_none());
     let def = current_def(&sim);
     println!("compression, tension_only: final ε = {:.9e} (static {:.9e})", def.strain, -1.5 * EPS_TH);
     assert!(sim.beams.intact[0]);
     // The slow overdamped root −0.27ω gives e^{-0.27·ω·dt·3000} ≪ 1e-6 after 3000 steps.
     assert!(rel(def.strain, -1.5 * EPS_TH) < 1e-6, "not at rest: ε = {}", def.strain);
-    assert_eq!(beam::failure_terms(&def, EPS_TH, THETA_TH, CompressionRule::TensionOnly).strain_term, 0.0);
-    assert!(beam::failure_terms(&def, EPS_TH, THETA_TH, CompressionRule::Symmetric).fails());
+    assert_eq!(beam::failure_terms(&def, EPS_TH, THETA_TH, &FailureRule::TENSION_ONLY).strain_term, 0.0);
+    assert!(beam::failure_terms(&def, EPS_TH, THETA_TH, &FailureRule::AS_PRINTED).fails());
+}
+
+#[test]
+fn a_separate_compressive_threshold_breaks_at_r_times_the_strain_threshold() {
+    // failure.compression = "separate", r = 4: ε_eff = ε/4 in compression. A static load of
+    // −1.5 ε_th (ε_eff = −0.375 ε_th, strain term 0.14) holds; −5 ε_th breaks as ε crosses −4 ε_th,
+    // within one step's increment, as the tension test crosses +ε_th.
+    let c = closed();
+    let separate = r#"compression = "separate"
+compressive_threshold_ratio = 4.0"#;
+    let rule = FailureRule::AS_PRINTED.with_compression(sonofrag::engine::beam::CompressionRule::Separate, 4.0);
+    let load = |eps: f64| ([-eps * EPS_TH * c.ea_l * L, 0.0, 0.0], [0.0; 3]);
+    let mut sim = two_particle_sim(separate, true, ([0.0; 3], [0.0; 3]), load(1.5), 4.0 * axial_omega(), 0.2);
+    assert!(run_to_failure(&mut sim, &rule, 3000).is_none());
+    let def = current_def(&sim);
+    assert!(rel(def.strain, -1.5 * EPS_TH) < 1e-6, "not at rest: ε = {}", def.strain);
+    let terms = beam::failure_terms(&def, EPS_TH, THETA_TH, &rule);
+    // (1.5/4)² = 0.140625, to the relaxation's 1e-6.
+    assert!((terms.strain_term - 0.140625).abs() < 1e-5, "{terms:?}");
+
+    let mut sim = two_particle_sim(separate, true, ([0.0; 3], [0.0; 3]), load(5.0), 4.0 * axial_omega(), 0.2);
+    let broke = run_to_failure(&mut sim, &rule, 40_000).expect("r = 4: must break beyond −4 ε_th");
+    let increment = broke.before.strain - broke.at.strain;
+    println!("separate r = 4: broke at ε = {:.6e}, previous {:.6e}", broke.at.strain, broke.before.strain);
+    assert!(broke.before.strain > -4.0 * EPS_TH && broke.at.strain <= -4.0 * EPS_TH);
+    assert!(increment > 0.0 && increment < 0.05 * EPS_TH);
+    assert_eq!(broke.record.mode, FailureMode::Strain);
+}
+
+#[test]
+fn bending_readings_on_prescribed_deformations() {
+    // φ_i = φ_j = θ about ŷ: an S-shaped beam (the chord turned against both ends alike);
+    // φ_i = −φ_j = θ: a pure bend. The chord reading counts θ for both; the relative reading
+    // counts |φ_i − φ_j|: 0 and 2θ. The gate drops the term of a compressed beam only.
+    let b = Bond::canonical();
+    let (eps_th, theta_th, theta) = (0.02, 0.05, 0.01);
+    let def = |eps: f64, sign_j: f64| {
+        b.def(
+            &Vec3::zeros(),
+            &Vec3::new(L * (1.0 + eps), 0.0, 0.0),
+            &rot(Vec3::new(0.0, theta, 0.0)),
+            &rot(Vec3::new(0.0, sign_j * theta, 0.0)),
+        )
+    };
+    let relative = FailureRule { bending: BendingMeasure::Relative, ..FailureRule::AS_PRINTED };
+    let gated = FailureRule { bending_in_compression: false, ..FailureRule::AS_PRINTED };
+    let term = |d: &BeamDeformation, r: &FailureRule| beam::failure_terms(d, eps_th, theta_th, r).bending_term;
+    // Round-off of the angle series (8 ulp of θ, `beam` unit tests) over θ_th.
+    let tol = 1e-12;
+    let (s_shape, bend) = (def(0.0, 1.0), def(0.0, -1.0));
+    assert!((term(&s_shape, &FailureRule::AS_PRINTED) - theta / theta_th).abs() < tol);
+    assert!(term(&s_shape, &relative).abs() < tol);
+    assert!((term(&bend, &FailureRule::AS_PRINTED) - theta / theta_th).abs() < tol);
+    assert!((term(&bend, &relative) - 2.0 * theta / theta_th).abs() < tol);
+    // The gate: the same bend stretched by +0.1 ε_th counts, compressed by −0.1 ε_th does not;
+    // the strain term is untouched by it.
+    let (stretched, compressed) = (def(0.1 * eps_th, -1.0), def(-0.1 * eps_th, -1.0));
+    assert!((term(&stretched, &gated) - theta / theta_th).abs() < tol);
+    assert_eq!(term(&compressed, &gated), 0.0);
+    let t = beam::failure_terms(&compressed, eps_th, theta_th, &gated);
+    assert!((t.strain_term - 0.01).abs() < 1e-9, "{t:?}");
+    // A compressed beam bent past θ_th breaks under the printed rule, and holds behind the gate.
+    let big = b.def(
+        &Vec3::zeros(),
+        &Vec3::new(L * (1.0 - 0.5 * eps_th), 0.0, 0.0),
+        &rot(Vec3::new(0.0, 1.2 * theta_th, 0.0)),
+        &rot(Vec3::new(0.0, -1.2 * theta_th, 0.0)),
+    );
+    assert!(beam::failure_terms(&big, eps_th, theta_th, &FailureRule::AS_PRINTED).fails());
+    assert!(!beam::failure_terms(&big, eps_th, theta_th, &gated).fails());
+}
+
+#[test]
+fn the_scene_spells_the_failure_readings() {
+    // [failure] keys → the engine's rule: a compression reading, its ratio, the bending measure
+    // and gate; "separate" needs its ratio and the others refuse one.
+    let rule = |failure: &str| {
+        let text = format!(
+            "name = \"rule\"\n[particles]\n[[particles.sphere]]\nradius_m = 1e-3\nposition_m = [0.0, 0.0, 0.0]\n\
+             [target]\nkind = \"none\"\n[failure]\n{failure}\n"
+        );
+        scene::build(&Scene::from_toml(&text, "rule").unwrap()).map(|b| b.physics.beams.and_then(|bp| bp.failure))
+    };
+    let separate = rule(
+        "compression = \"separate\"\ncompressive_threshold_ratio = 8.0\nbending_measure = \"relative\"\nbending_in_compression = false",
+    );
+    let got = separate.ok().flatten().unwrap();
+    assert_eq!(got.compressive_ratio_inv, 0.125);
+    assert_eq!(got.bending, BendingMeasure::Relative);
+    assert!(!got.bending_in_compression);
+    assert_eq!(rule("compression = \"tension_only\"").ok().flatten().unwrap(), FailureRule::TENSION_ONLY);
+    assert_eq!(rule("").ok().flatten().unwrap(), FailureRule::AS_PRINTED);
+    let missing = rule("compression = \"separate\"").err().expect("a ratio is needed").to_string();
+    assert!(missing.contains("failure.compressive_threshold_ratio") && missing.contains("absent"), "{missing}");
+    let stray = rule("compressive_threshold_ratio = 2.0").err().expect("no ratio for symmetric").to_string();
+    assert!(stray.contains("failure.compressive_threshold_ratio") && stray.contains("2"), "{stray}");
+    let bad = rule("compression = \"separate\"\ncompressive_threshold_ratio = -1.0").err().unwrap().to_string();
+    assert!(bad.contains("a finite number > 0"), "{bad}");
 }

@@ -347,15 +347,30 @@ impl<L: Lane> BeamLoadLanes<L> {
 /// The restoring load of §2.2, one deformation per lane, each as [`load`].
 #[inline(always)]
 pub fn load_lanes<L: Lane>(section: &BeamSection, def: &BeamDeformationLanes<L>) -> BeamLoadLanes<L> {
+    generalized_load(section, def, def.strain, &def.phi, def.twist_rad)
+}
+
+/// The load of §2.2 for generalised coordinates (strain, end rotations ⊥ x̂, twist) in the
+/// beam's current frame: the restoring load for the deformation itself, the damping load for
+/// its rates times the modes' time constants ([`damping_load_lanes`]). Any (ε, φ, Δθˣ) gives a
+/// load with ΣF = 0, and with Σ moments = 0 when the section is balanced (a + b = s).
+#[inline(always)]
+fn generalized_load<L: Lane>(
+    section: &BeamSection,
+    def: &BeamDeformationLanes<L>,
+    strain: L,
+    phi: &[V3<L>; 2],
+    twist_rad: L,
+) -> BeamLoadLanes<L> {
     let ei_l = L::splat(section.bending_rigidity_n_m2) * def.inv_rest_length_per_m;
     let gj_l = L::splat(section.torsional_rigidity_n_m2) * def.inv_rest_length_per_m;
     let (near, far) = (L::splat(section.moment_near), L::splat(section.moment_far));
-    let [pi, pj] = def.phi;
+    let [pi, pj] = *phi;
     let x = def.axis;
     // The chord rotates by δ/l when an end moves by δ ⊥ x̂, hence the current length here.
     let shear_i = x.cross(&(pi + pj)).scale(L::splat(section.shear_prefactor) * ei_l * def.inv_length_per_m);
-    let axial_j = x.scale(L::splat(-section.axial_rigidity_n) * def.strain);
-    let twist = x.scale(gj_l * def.twist_rad);
+    let axial_j = x.scale(L::splat(-section.axial_rigidity_n) * strain);
+    let twist = x.scale(gj_l * twist_rad);
     BeamLoadLanes {
         force_j: axial_j - shear_i,
         torque: [
@@ -363,6 +378,79 @@ pub fn load_lanes<L: Lane>(section: &BeamSection, def: &BeamDeformationLanes<L>)
             (pi.scale(far) + pj.scale(near)).scale(-ei_l) - twist,
         ],
     }
+}
+
+/// Damping ratios of a beam's three two-sphere modes (the scene's `material.beam_damping_ratio_*`;
+/// docs/decisions/engine.md "Beam damping").
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BeamDamping {
+    /// ζ of the axial mode: the two spheres oscillating along the chord.
+    pub axial_ratio: f64,
+    /// ζ of the bending mode: the two spheres counter-rotating about one axis ⊥ the chord
+    /// (φ_i = −φ_j, no shear force).
+    pub bending_ratio: f64,
+    /// ζ of the torsion mode: the two spheres counter-twisting about the chord.
+    pub torsion_ratio: f64,
+}
+
+/// The time constants τ = 2ζ/ω \[s] of one beam's axial, bending and torsion modes, for ends of
+/// masses `mass_kg` and moments of inertia `inertia_kg_m2`. With the reduced mass
+/// m* = m_i m_j/(m_i + m_j) and inertia I* alike, the modes' angular frequencies are
+/// ω_a² = EA/(l0 m*), ω_b² = (a − b)·EI/(2 l0 I*) (= EI/(l0 I*): a − b = 2 for every Φ) and
+/// ω_t² = GJ/(l0 I*). The damping load is the restoring law of §2.2 applied to the deformation
+/// rates times these τ (stiffness-proportional per mode, [`damping_load_lanes`]), so each of the
+/// three modes decays with exactly its ratio ζ; other modes of the pair (the S-shaped shear mode)
+/// get ζ·ω/ω_b.
+pub fn damping_time_constants(
+    section: &BeamSection,
+    damping: &BeamDamping,
+    rest_length_m: f64,
+    mass_kg: [f64; 2],
+    inertia_kg_m2: [f64; 2],
+) -> [f64; 3] {
+    let reduced = |a: f64, b: f64| a * b / (a + b);
+    let m = reduced(mass_kg[0], mass_kg[1]);
+    let inertia = reduced(inertia_kg_m2[0], inertia_kg_m2[1]);
+    let k_axial = section.axial_rigidity_n / rest_length_m;
+    let k_bending = 0.5 * (section.moment_near - section.moment_far) * section.bending_rigidity_n_m2 / rest_length_m;
+    let k_torsion = section.torsional_rigidity_n_m2 / rest_length_m;
+    // τ = 2ζ/ω = 2ζ·√(inertia/k); a stiffness of zero has no mode to damp.
+    let tau = |ratio: f64, inertia: f64, k: f64| if k > 0.0 { 2.0 * ratio * (inertia / k).sqrt() } else { 0.0 };
+    [
+        tau(damping.axial_ratio, m, k_axial),
+        tau(damping.bending_ratio, inertia, k_bending),
+        tau(damping.torsion_ratio, inertia, k_torsion),
+    ]
+}
+
+/// The damping load of beams side by side and the power it dissipates \[W] (≥ 0 for a balanced
+/// section), from the ends' velocities and angular velocities (lab frame) and each beam's time
+/// constants `tau` = \[axial, bending, torsion] of [`damping_time_constants`].
+///
+/// The rates of the generalised coordinates, to first order: ε̇ = x̂·Δv/l0; the chord turns at
+/// ω_c = x̂ × Δv/l, so end p's rotation against it changes at φ̇_p = ω_p⊥ − ω_c (⊥ x̂); the twist
+/// at x̂·(ω_j − ω_i). The damping load is [`generalized_load`] of (τ_a ε̇, τ_b φ̇, τ_t θ̇ˣ): it
+/// keeps ΣF = 0 and Σ moments = 0 as the restoring law does, and its power is
+/// −(EA·l0·τ_a ε̇² + EI/l0·τ_b·(a|φ̇_i|² + 2b φ̇_i·φ̇_j + a|φ̇_j|²) + GJ/l0·τ_t θ̇ˣ²) exactly, since
+/// ω_p⊥ = φ̇_p + ω_c and the ω_c terms cancel when a + b = s.
+#[inline(always)]
+pub fn damping_load_lanes<L: Lane>(
+    section: &BeamSection,
+    def: &BeamDeformationLanes<L>,
+    vel: [&V3<L>; 2],
+    angvel: [&V3<L>; 2],
+    tau: [L; 3],
+) -> (BeamLoadLanes<L>, L) {
+    let x = def.axis;
+    let dv = *vel[1] - *vel[0];
+    let strain_rate = x.dot(&dv) * def.inv_rest_length_per_m;
+    let chord_rate = x.cross(&dv).scale(def.inv_length_per_m);
+    let across = |w: &V3<L>| *w - x.scale(x.dot(w)) - chord_rate;
+    let phi_rate = [across(angvel[0]).scale(tau[1]), across(angvel[1]).scale(tau[1])];
+    let twist_rate = x.dot(&(*angvel[1] - *angvel[0]));
+    let load = generalized_load(section, def, strain_rate * tau[0], &phi_rate, twist_rate * tau[2]);
+    let power = -(load.force_j.dot(&dv) + load.torque[0].dot(angvel[0]) + load.torque[1].dot(angvel[1]));
+    (load, power)
 }
 
 /// The restoring load of §2.2 for a deformation.
@@ -384,17 +472,64 @@ pub fn strain_energy(section: &BeamSection, def: &BeamDeformation, rest_length_m
             * (0.5 * section.moment_near * (pi.norm_squared() + pj.norm_squared()) + section.moment_far * pi.dot(&pj))
 }
 
-/// How compression enters the strain term of the failure rule (model.md §3, §11.4).
+/// How compression enters the strain term of the failure rule (model.md §3, §11.4): the scene's
+/// `failure.compression`.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum CompressionRule {
     /// ε enters squared, so strong compression breaks too: [C08] Eq. 5 as printed (default).
     Symmetric,
-    /// Only tension (ε > 0) counts in the strain term.
+    /// Only tension (ε > 0) counts in the strain term (compressive threshold ratio r = ∞).
     TensionOnly,
+    /// A compressed beam's strain is compared with its own threshold r·ε_th, r the scene's
+    /// `failure.compressive_threshold_ratio` (a separate compressive strength).
+    Separate,
 }
 
-/// The two terms of the failure criterion (ε/ε_th)² + max(θ_i, θ_j)/θ_th (model.md §3).
+/// What the bending term of the failure rule measures (model.md §3, §11.5): the scene's
+/// `failure.bending_measure`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BendingMeasure {
+    /// max(θ_i, θ_j), each end's rotation against the current chord (§2.4), as [C08] reads
+    /// (default). A rigid rotation of the chord against both ends (an S-shaped beam) counts.
+    Chord,
+    /// The angle between the two ends' copies of the beam axis, |φ_i − φ_j| to first order: the
+    /// ends' rotation relative to each other, the beam's curvature. An S-shaped deformation
+    /// (φ_i = φ_j) does not count; a pure bend (φ_i = −φ_j = θ) counts 2θ.
+    Relative,
+}
+
+/// The failure rule of §3, (ε_eff/ε_th)² + θ/θ_th ≥ 1, with the readings the sources leave open.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct FailureRule {
+    /// 1/r: ε_eff = ε for ε ≥ 0 and ε/r for ε < 0. 1 is the printed rule, 0 tension only.
+    pub compressive_ratio_inv: f64,
+    pub bending: BendingMeasure,
+    /// Whether the bending term counts while the beam is compressed (ε < 0).
+    pub bending_in_compression: bool,
+}
+
+impl FailureRule {
+    /// [C08] Eq. 5 as printed: symmetric strain term, end angles against the chord, always.
+    pub const AS_PRINTED: FailureRule =
+        FailureRule { compressive_ratio_inv: 1.0, bending: BendingMeasure::Chord, bending_in_compression: true };
+
+    /// The printed rule with only tension in the strain term.
+    pub const TENSION_ONLY: FailureRule = FailureRule { compressive_ratio_inv: 0.0, ..Self::AS_PRINTED };
+
+    /// The rule for a compression reading; `ratio` is r for [`CompressionRule::Separate`].
+    pub fn with_compression(self, rule: CompressionRule, ratio: f64) -> Self {
+        let compressive_ratio_inv = match rule {
+            CompressionRule::Symmetric => 1.0,
+            CompressionRule::TensionOnly => 0.0,
+            CompressionRule::Separate => 1.0 / ratio,
+        };
+        Self { compressive_ratio_inv, ..self }
+    }
+}
+
+/// The two terms of the failure criterion (ε_eff/ε_th)² + θ/θ_th (model.md §3).
 #[derive(Clone, Copy, Debug)]
 pub struct FailureTerms {
     pub strain_term: f64,
@@ -434,15 +569,23 @@ pub fn failure_terms_lanes<L: Lane>(
     def: &BeamDeformationLanes<L>,
     strain_threshold: L,
     bending_threshold_rad: L,
-    compression: CompressionRule,
+    rule: &FailureRule,
 ) -> FailureTermsLanes<L> {
-    let eps = match compression {
-        CompressionRule::Symmetric => def.strain,
-        CompressionRule::TensionOnly => def.strain.max(L::splat(0.0)),
+    // ε_eff = ε⁺ + ε⁻/r. For r = 1 and r = ∞ this is ε and ε⁺ to the bit (one of the two
+    // parts is an exact zero), so the printed and tension-only readings cost no rounding.
+    let zero = L::splat(0.0);
+    let tension = def.strain.max(zero);
+    let eps = tension + (def.strain - tension) * L::splat(rule.compressive_ratio_inv);
+    let theta = match rule.bending {
+        BendingMeasure::Chord => def.theta_sq_rad2[0].max(def.theta_sq_rad2[1]).sqrt(),
+        BendingMeasure::Relative => (def.phi[0] - def.phi[1]).norm_squared().sqrt(),
     };
-    let theta = def.theta_sq_rad2[0].max(def.theta_sq_rad2[1]).sqrt();
     let ratio = eps / strain_threshold;
-    FailureTermsLanes { strain_term: ratio * ratio, bending_term: theta / bending_threshold_rad }
+    let mut bending_term = theta / bending_threshold_rad;
+    if !rule.bending_in_compression {
+        bending_term = def.strain.select_ge(zero, bending_term, zero);
+    }
+    FailureTermsLanes { strain_term: ratio * ratio, bending_term }
 }
 
 #[inline]
@@ -450,9 +593,9 @@ pub fn failure_terms(
     def: &BeamDeformation,
     strain_threshold: f64,
     bending_threshold_rad: f64,
-    compression: CompressionRule,
+    rule: &FailureRule,
 ) -> FailureTerms {
-    failure_terms_lanes(&BeamDeformationLanes::one(def), strain_threshold, bending_threshold_rad, compression).lane(0)
+    failure_terms_lanes(&BeamDeformationLanes::one(def), strain_threshold, bending_threshold_rad, rule).lane(0)
 }
 
 /// Draws a Weibull threshold by inversion, x0·(−ln U)^{1/k} with U ∈ (0, 1] (model.md §3).

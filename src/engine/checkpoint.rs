@@ -6,7 +6,7 @@
 //! "Engine checkpoints"). Static data (radii, masses, beams, physics, loads) is not saved: the
 //! scene rebuilds it, and a fingerprint checks that it is the same.
 //!
-//! # Layout (format version 1)
+//! # Layout (format version 2)
 //!
 //! Little-endian throughout; `f64` as its IEEE bits (`to_bits`), so every value comes back
 //! exactly, NaN payloads included. `n` is the particle count, `b` the beam count.
@@ -14,7 +14,7 @@
 //! | field | type |
 //! |---|---|
 //! | magic `b"sonofrag-engine\0"` | 16 bytes |
-//! | format version (1) | u32 |
+//! | format version (2) | u32 |
 //! | particle count `n`, beam count `b` | u64, u64 |
 //! | scheme (0 Gear-6, 1 velocity Verlet) | u8 |
 //! | time step \[s] | f64 |
@@ -25,8 +25,8 @@
 //! | integrator history: Gear-6 r2..r5 (x, y, z) then q1..q5 (i, j, k, w); Verlet a, α | 32·n or 6·n × f64 |
 //! | beams: intact (0/1), private status (0 intact, 2 broken), failure time \[s] | b × u8, b × u8, b × f64 |
 //! | plate record: force, touching, first contact (flag u8 + f64), last contact (flag u8 + f64), peak force, deepest overlap | f64, u64, u8, f64, u8, f64, f64, f64 |
-//! | ledger: plate work, contact damping, plate damping, friction, background damping, external work, each its 6 quadrature values; breakage | 36 × f64, f64 |
-//! | powers of the last evaluation: plate, contact damping, plate damping, friction, background damping, external | 6 × f64 |
+//! | ledger: plate work, contact damping, plate damping, friction, background damping, external work, beam damping, each its 6 quadrature values; breakage | 42 × f64, f64 |
+//! | powers of the last evaluation: plate, contact damping, plate damping, friction, background damping, external, beam damping | 7 × f64 |
 //! | if the neighbour list is present: built (0/1), build count, reference positions (count 0 or n, then 3 × count f64), pairs (count, then count × (i, j) u32) | u8, u64, u64, f64…, u64, u32… |
 //! | CRC-32 (IEEE, `crc32fast`) of every byte before it | u32 |
 //!
@@ -40,7 +40,7 @@
 use std::fmt;
 use std::io::{self, Read, Write};
 
-use super::energy::{EnergyLedger, Powers, WorkIntegral};
+use super::energy::{EnergyLedger, LEDGER_INTEGRALS, Powers, WorkIntegral};
 use super::integrate::{Integrator, Scheme};
 use super::math::{Mat3, Quat, Vec3};
 use super::simulation::{BEAM_BROKEN, BEAM_OK, PlateRecord, Simulation};
@@ -48,7 +48,7 @@ use super::simulation::{BEAM_BROKEN, BEAM_OK, PlateRecord, Simulation};
 /// The first 16 bytes of an engine state.
 pub const MAGIC: [u8; 16] = *b"sonofrag-engine\0";
 /// The layout version this program writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+pub const FORMAT_VERSION: u32 = 2;
 
 /// Bytes buffered between the writer or reader and the stream.
 const CHUNK: usize = 1 << 16;
@@ -292,12 +292,21 @@ pub fn write_state(sim: &Simulation, w: &mut impl Write) -> io::Result<()> {
     o.finish()
 }
 
-fn ledger_integrals(l: &EnergyLedger) -> [&WorkIntegral; 6] {
-    [&l.plate_work, &l.contact_damping, &l.plate_damping, &l.friction, &l.background_damping, &l.external_work]
+fn ledger_integrals(l: &EnergyLedger) -> [WorkIntegral; LEDGER_INTEGRALS] {
+    let mut l = *l;
+    l.integrals().map(|w| *w)
 }
 
-fn powers_values(p: &Powers) -> [f64; 6] {
-    [p.plate_w, p.contact_damping_w, p.plate_damping_w, p.friction_w, p.background_damping_w, p.external_w]
+fn powers_values(p: &Powers) -> [f64; LEDGER_INTEGRALS] {
+    [
+        p.plate_w,
+        p.contact_damping_w,
+        p.plate_damping_w,
+        p.friction_w,
+        p.background_damping_w,
+        p.external_w,
+        p.beam_damping_w,
+    ]
 }
 
 /// A reader of exact byte counts that keeps the CRC of everything it read and the name of the
@@ -401,9 +410,9 @@ struct State {
     beam_status: Vec<u8>,
     failure_time: Vec<f64>,
     plate: PlateRecord,
-    ledger: [[f64; 6]; 6],
+    ledger: [[f64; 6]; LEDGER_INTEGRALS],
     breakage_j: f64,
-    powers: [f64; 6],
+    powers: [f64; LEDGER_INTEGRALS],
     neighbors: Option<SavedList>,
 }
 
@@ -505,13 +514,13 @@ pub fn read_state(sim: &mut Simulation, r: &mut impl Read) -> Result<(), Checkpo
         max_overlap_m: i.f64()?,
     };
     i.part = "the energy ledger";
-    let mut ledger = [[0.0; 6]; 6];
+    let mut ledger = [[0.0; 6]; LEDGER_INTEGRALS];
     for w in &mut ledger {
         w.copy_from_slice(&i.f64s(6)?);
     }
     let breakage_j = i.f64()?;
-    let mut powers = [0.0; 6];
-    powers.copy_from_slice(&i.f64s(6)?);
+    let mut powers = [0.0; LEDGER_INTEGRALS];
+    powers.copy_from_slice(&i.f64s(LEDGER_INTEGRALS)?);
     let neighbors = if has_neighbors {
         i.part = "the neighbour list";
         let built = i.flag("the neighbour list's built flag")?;
@@ -643,9 +652,9 @@ fn apply(sim: &mut Simulation, s: State) {
     sim.beams.failure_time = s.failure_time;
     sim.plate = s.plate;
     let l = &mut sim.ledger;
-    let [a, b, c, d, e, f] = s.ledger.map(WorkIntegral::from_raw);
-    (l.plate_work, l.contact_damping, l.plate_damping, l.friction, l.background_damping, l.external_work) =
-        (a, b, c, d, e, f);
+    for (w, raw) in l.integrals().into_iter().zip(s.ledger) {
+        *w = WorkIntegral::from_raw(raw);
+    }
     l.breakage_j = s.breakage_j;
     let n = sim.particles.len();
     let (integrator, beam_status, powers, neighbors) = sim.checkpoint_parts_mut();
@@ -658,8 +667,17 @@ fn apply(sim: &mut Simulation, s: State) {
         Integrator::Verlet(v) => v.acc_mut().as_flattened_mut().copy_from_slice(&s.history_vec3),
     }
     beam_status.copy_from_slice(&s.beam_status);
-    let [plate_w, contact_damping_w, plate_damping_w, friction_w, background_damping_w, external_w] = s.powers;
-    *powers = Powers { plate_w, contact_damping_w, plate_damping_w, friction_w, background_damping_w, external_w };
+    let [plate_w, contact_damping_w, plate_damping_w, friction_w, background_damping_w, external_w, beam_damping_w] =
+        s.powers;
+    *powers = Powers {
+        plate_w,
+        contact_damping_w,
+        plate_damping_w,
+        friction_w,
+        background_damping_w,
+        external_w,
+        beam_damping_w,
+    };
     if let (Some(nl), Some(list)) = (neighbors, &s.neighbors) {
         nl.restore(n, &list.pairs, list.built, &list.ref_pos, list.builds);
     }

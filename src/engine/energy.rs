@@ -87,9 +87,14 @@ pub struct Powers {
     pub plate_damping_w: f64,
     pub friction_w: f64,
     pub background_damping_w: f64,
+    /// Power dissipated by the beams' damping (≥ 0).
+    pub beam_damping_w: f64,
     /// Power of the scene's constant external loads, Σ F·v + T·ω.
     pub external_w: f64,
 }
+
+/// How many work integrals the ledger holds.
+pub const LEDGER_INTEGRALS: usize = 7;
 
 /// Accumulated work of every non-conservative mechanism.
 #[derive(Clone, Copy, Debug, Default)]
@@ -100,12 +105,14 @@ pub struct EnergyLedger {
     pub friction: WorkIntegral,
     pub background_damping: WorkIntegral,
     pub external_work: WorkIntegral,
+    pub beam_damping: WorkIntegral,
     /// Strain energy of beams at the instant they broke \[J].
     pub breakage_j: f64,
 }
 
 impl EnergyLedger {
-    fn integrals(&mut self) -> [&mut WorkIntegral; 6] {
+    /// Every integral, in the order of [`EnergyLedger::values`] and of the checkpoint layout.
+    pub(crate) fn integrals(&mut self) -> [&mut WorkIntegral; LEDGER_INTEGRALS] {
         [
             &mut self.plate_work,
             &mut self.contact_damping,
@@ -113,11 +120,20 @@ impl EnergyLedger {
             &mut self.friction,
             &mut self.background_damping,
             &mut self.external_work,
+            &mut self.beam_damping,
         ]
     }
 
-    fn values(p: &Powers) -> [f64; 6] {
-        [p.plate_w, p.contact_damping_w, p.plate_damping_w, p.friction_w, p.background_damping_w, p.external_w]
+    fn values(p: &Powers) -> [f64; LEDGER_INTEGRALS] {
+        [
+            p.plate_w,
+            p.contact_damping_w,
+            p.plate_damping_w,
+            p.friction_w,
+            p.background_damping_w,
+            p.external_w,
+            p.beam_damping_w,
+        ]
     }
 
     pub fn start(&mut self, q: Quadrature, p: &Powers, dt: f64) {
@@ -167,6 +183,9 @@ pub struct Energies {
     pub friction_dissipated_j: f64,
     pub background_damping_dissipated_j: f64,
     pub breakage_dissipated_j: f64,
+    /// Dissipated by the beams' damping \[J]; absent (0) in recordings made before beams had it.
+    #[serde(default)]
+    pub beam_damping_dissipated_j: f64,
 }
 
 impl Energies {
@@ -185,6 +204,7 @@ impl Energies {
             + self.friction_dissipated_j
             + self.background_damping_dissipated_j
             + self.breakage_dissipated_j
+            + self.beam_damping_dissipated_j
     }
 
     /// Mechanical + dissipated − work put in: constant in exact arithmetic (model.md §8).

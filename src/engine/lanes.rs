@@ -32,6 +32,8 @@ pub trait Lane:
     fn le_mask(self, o: Self) -> u32;
     /// Bit `l` set where lane `l` of `self` is at least that of `o` (clear where either is NaN).
     fn ge_mask(self, o: Self) -> u32;
+    /// Lane by lane, `then` where `self` is at least `o` and `other` elsewhere (NaN included).
+    fn select_ge(self, o: Self, then: Self, other: Self) -> Self;
     /// Every lane's bit.
     const ALL: u32 = (1 << Self::WIDTH) - 1;
 }
@@ -73,6 +75,10 @@ impl Lane for f64 {
     #[inline(always)]
     fn ge_mask(self, o: Self) -> u32 {
         (self >= o) as u32
+    }
+    #[inline(always)]
+    fn select_ge(self, o: Self, then: Self, other: Self) -> Self {
+        if self >= o { then } else { other }
     }
 }
 
@@ -180,6 +186,11 @@ mod avx {
         fn ge_mask(self, o: Self) -> u32 {
             // SAFETY: AVX is present (type invariant).
             unsafe { _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_GE_OQ>(self.0, o.0)) as u32 }
+        }
+        #[inline(always)]
+        fn select_ge(self, o: Self, then: Self, other: Self) -> Self {
+            // SAFETY: AVX is present (type invariant).
+            Self(unsafe { _mm256_blendv_pd(other.0, then.0, _mm256_cmp_pd::<_CMP_GE_OQ>(self.0, o.0)) })
         }
     }
 }

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use rayon::prelude::*;
 
-use super::beam::{self, BeamLoad, BeamSection, CompressionRule};
+use super::beam::{self, BeamDamping, BeamLoad, BeamSection, FailureRule};
 use super::contact::{self, ContactLaw, PairLoad};
 use super::energy::{Energies, EnergyLedger, Powers, Quadrature};
 use super::integrate::{GearC0, Integrator, Scheme};
@@ -24,7 +24,9 @@ use super::target::PlateMotion;
 pub struct BeamPhysics {
     pub section: BeamSection,
     /// `None` when the scene declares the beams unbreakable.
-    pub failure: Option<CompressionRule>,
+    pub failure: Option<FailureRule>,
+    /// `None` when the scene declares no beam damping: the beam pass then reads no velocity.
+    pub damping: Option<BeamDamping>,
 }
 
 /// Sphere–sphere contact physics of a scene.
@@ -183,6 +185,11 @@ pub struct Simulation {
     beam_adjacency: BeamAdjacency,
     beam_load: Vec<BeamLoad>,
     beam_status: Vec<u8>,
+    /// Per beam, the damping time constants \[axial, bending, torsion] \[s]
+    /// (`beam::damping_time_constants`); empty when the scene declares no beam damping.
+    beam_damping_time_s: Vec<[f64; 3]>,
+    /// Per block of `BLOCK` beams: the power of the beam damping \[W] at this evaluation.
+    beam_block_power: Vec<f64>,
     neighbors: Option<NeighborList>,
     /// For each candidate pair, the beam joining it, or NO_BEAM.
     pair_beam: Vec<u32>,
@@ -206,9 +213,16 @@ impl Simulation {
         let beam_adjacency = BeamAdjacency::build(n, &beams);
         let beam_status = beams.intact.iter().map(|&ok| if ok { BEAM_OK } else { BEAM_BROKEN }).collect();
         let neighbors = physics.pair_contact.map(|c| NeighborList::new(n, c.skin_m));
+        let beam_damping_time_s = beam_damping_times(&physics, &particles, &beams);
         let mut sim = Self {
             physics,
             beam_load: vec![BeamLoad::default(); beams.len()],
+            beam_block_power: if beam_damping_time_s.is_empty() {
+                Vec::new()
+            } else {
+                vec![0.0; beams.len().div_ceil(BLOCK)]
+            },
+            beam_damping_time_s,
             beam_status,
             particles,
             beams,
@@ -355,16 +369,34 @@ impl Simulation {
         let p = &self.particles;
         let b = &self.beams;
         let (pos, rot) = (&p.pos[..], &p.rot[..]);
+        if self.beam_damping_time_s.is_empty() {
+            return self
+                .beam_load
+                .par_chunks_mut(BLOCK)
+                .zip(self.beam_status.par_chunks_mut(BLOCK))
+                .enumerate()
+                .map(|(c, (loads, status))| {
+                    beam_block(c * BLOCK, loads, status, BeamPassInput { pos, rot, beams: b, bp, damping: None }).0
+                })
+                .sum();
+        }
+        let damping = Some(DampingInput { vel: &p.vel, angvel: &p.angvel, time_s: &self.beam_damping_time_s });
         self.beam_load
             .par_chunks_mut(BLOCK)
             .zip(self.beam_status.par_chunks_mut(BLOCK))
+            .zip(self.beam_block_power.par_iter_mut())
             .enumerate()
-            .map(|(c, (loads, status))| beam_block(c * BLOCK, loads, status, BeamPassInput { pos, rot, beams: b, bp }))
+            .map(|(c, ((loads, status), power))| {
+                let (breaking, p) =
+                    beam_block(c * BLOCK, loads, status, BeamPassInput { pos, rot, beams: b, bp, damping });
+                *power = p;
+                breaking
+            })
             .sum()
     }
 
     /// Turns this evaluation's breaking beams into failures, in beam order.
-    fn commit_failures(&mut self, section: &BeamSection, compression: CompressionRule) {
+    fn commit_failures(&mut self, section: &BeamSection, rule: FailureRule) {
         let p = &self.particles;
         for b in 0..self.beams.len() {
             if self.beam_status[b] != BEAM_BREAKING {
@@ -383,7 +415,7 @@ impl Simulation {
                 l0,
             );
             let terms =
-                beam::failure_terms(&def, self.beams.strain_threshold[b], self.beams.bending_threshold[b], compression);
+                beam::failure_terms(&def, self.beams.strain_threshold[b], self.beams.bending_threshold[b], &rule);
             let energy = beam::strain_energy(section, &def, l0);
             let mid = 0.5 * (p.pos[iu] + p.pos[ju]);
             self.failures.push(BeamFailure {
@@ -551,7 +583,7 @@ impl Simulation {
 
     /// Powers of this evaluation, and the plate record, from the block sums of the passes.
     fn sum_powers(&mut self, record_plate: bool) {
-        let mut powers = Powers::default();
+        let mut powers = Powers { beam_damping_w: self.beam_block_power.iter().sum(), ..Default::default() };
         if self.neighbors.is_some() {
             for b in &self.pair_block_power {
                 powers.contact_damping_w += b[0];
@@ -703,6 +735,7 @@ impl Simulation {
         e.plate_damping_dissipated_j = l.plate_damping.value_j();
         e.friction_dissipated_j = l.friction.value_j();
         e.background_damping_dissipated_j = l.background_damping.value_j();
+        e.beam_damping_dissipated_j = l.beam_damping.value_j();
         e.breakage_dissipated_j = l.breakage_j;
         e
     }
@@ -798,6 +831,25 @@ pub fn beam_deformation_now(p: &Particles, b: &Beams, k: usize) -> beam::BeamDef
     )
 }
 
+/// The per-beam damping time constants of a scene's beams, or none if it declares no beam damping.
+fn beam_damping_times(physics: &Physics, particles: &Particles, beams: &Beams) -> Vec<[f64; 3]> {
+    let Some(BeamPhysics { section, damping: Some(damping), .. }) = physics.beams else {
+        return Vec::new();
+    };
+    (0..beams.len())
+        .map(|k| {
+            let [i, j] = beams.ends[k].map(|e| e as usize);
+            beam::damping_time_constants(
+                &section,
+                &damping,
+                beams.rest_length[k],
+                [particles.mass[i], particles.mass[j]],
+                [particles.inertia[i], particles.inertia[j]],
+            )
+        })
+        .collect()
+}
+
 /// What every block of the beam pass reads.
 #[derive(Clone, Copy)]
 struct BeamPassInput<'a> {
@@ -805,19 +857,31 @@ struct BeamPassInput<'a> {
     rot: &'a [Mat3],
     beams: &'a Beams,
     bp: &'a BeamPhysics,
+    /// Only for a scene with beam damping.
+    damping: Option<DampingInput<'a>>,
+}
+
+/// What the damped beam pass reads besides [`BeamPassInput`]: the ends' velocities at the state
+/// of the evaluation and each beam's time constants.
+#[derive(Clone, Copy)]
+struct DampingInput<'a> {
+    vel: &'a [Vec3],
+    angvel: &'a [Vec3],
+    time_s: &'a [[f64; 3]],
 }
 
 /// One block of the beam pass (`Simulation::beam_pass`), four beams at a time where the CPU has
 /// AVX2: the lanes give the same bits on either path (`engine::lanes`), so the choice is free.
+/// Returns how many beams meet the failure criterion, and the damping power of the block \[W].
 ///
 /// The kernel indexes without bounds checks: they were a tenth of its instructions (12 compare
-/// and branch pairs a beam, counted with callgrind; docs/performance.md, session 11). What makes
-/// that sound is checked here, once a block: the block lies inside every per-beam array, and
-/// every end of its beams inside the particle arrays. (`Simulation`'s state is public, so
-/// nothing checked earlier could be relied on.) The ends are scanned with one branch-free
-/// maximum, which vectorises, over 16 KB that the kernel reads next anyway.
-fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
-    let BeamPassInput { pos, rot, beams: b, .. } = input;
+/// and branch pairs a beam, counted with callgrind; docs/performance.md). What makes that sound
+/// is checked here, once a block: the block lies inside every per-beam array, and every end of
+/// its beams inside the particle arrays. (`Simulation`'s state is public, so nothing checked
+/// earlier could be relied on.) The ends are scanned with one branch-free maximum, which
+/// vectorises, over 16 KB that the kernel reads next anyway.
+fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> (usize, f64) {
+    let BeamPassInput { pos, rot, beams: b, damping, .. } = input;
     let hi = lo + status.len();
     let n_beams = b.ends.len();
     assert!(
@@ -831,10 +895,14 @@ fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamP
                 b.bending_threshold.len()
             ]
             .iter()
-            .all(|&len| len == n_beams),
+            .all(|&len| len == n_beams)
+            && damping.is_none_or(|d| d.time_s.len() == n_beams),
         "beam block {lo}..{hi}: the beam arrays disagree in length with {n_beams} beams"
     );
-    let n_particles = pos.len().min(rot.len());
+    let mut n_particles = pos.len().min(rot.len());
+    if let Some(d) = damping {
+        n_particles = n_particles.min(d.vel.len()).min(d.angvel.len());
+    }
     let largest_end = b.ends[lo..hi].iter().fold(0u32, |m, e| m.max(e[0]).max(e[1]));
     assert!(
         (largest_end as usize) < n_particles || lo == hi,
@@ -843,38 +911,56 @@ fn beam_block(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamP
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked on the line above; the bounds, above.
-        return unsafe { beam_block_avx2(lo, loads, status, input) };
+        return unsafe {
+            if damping.is_some() {
+                beam_block_avx2::<true>(lo, loads, status, input)
+            } else {
+                beam_block_avx2::<false>(lo, loads, status, input)
+            }
+        };
     }
     // SAFETY: the bounds, checked above.
-    unsafe { beam_block_lanes::<f64>(lo, loads, status, input) }
+    unsafe {
+        if damping.is_some() {
+            beam_block_lanes::<f64, true>(lo, loads, status, input)
+        } else {
+            beam_block_lanes::<f64, false>(lo, loads, status, input)
+        }
+    }
 }
 
 /// # Safety
 /// The CPU has AVX2, and the bounds hold as for [`beam_block_lanes`].
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-unsafe fn beam_block_avx2(lo: usize, loads: &mut [BeamLoad], status: &mut [u8], input: BeamPassInput) -> usize {
-    // SAFETY: passed on from the caller.
-    unsafe { beam_block_lanes::<super::lanes::F4>(lo, loads, status, input) }
-}
-
-/// The intact beams of a block, `L::WIDTH` at a time; a last, partial group repeats its final
-/// beam in the spare lanes and drops their results.
-///
-/// # Safety
-/// `loads` is as long as `status`; beams `lo..lo + status.len()` exist in every per-beam array of
-/// `input.beams`; and both ends of each of them are below `input.pos.len()` and `input.rot.len()`
-/// (what `beam_block` checks).
-#[inline(always)]
-unsafe fn beam_block_lanes<L: Lane>(
+unsafe fn beam_block_avx2<const DAMPED: bool>(
     lo: usize,
     loads: &mut [BeamLoad],
     status: &mut [u8],
     input: BeamPassInput,
-) -> usize {
+) -> (usize, f64) {
+    // SAFETY: passed on from the caller.
+    unsafe { beam_block_lanes::<super::lanes::F4, DAMPED>(lo, loads, status, input) }
+}
+
+/// The intact beams of a block, `L::WIDTH` at a time; a last, partial group repeats its final
+/// beam in the spare lanes and drops their results. `DAMPED`: `input.damping` is `Some`, and the
+/// damping load is added (a scene without beam damping runs the kernel without it).
+///
+/// # Safety
+/// `loads` is as long as `status`; beams `lo..lo + status.len()` exist in every per-beam array of
+/// `input.beams` (and of `input.damping`); and both ends of each of them are below the lengths of
+/// the particle arrays of `input` (what `beam_block` checks).
+#[inline(always)]
+unsafe fn beam_block_lanes<L: Lane, const DAMPED: bool>(
+    lo: usize,
+    loads: &mut [BeamLoad],
+    status: &mut [u8],
+    input: BeamPassInput,
+) -> (usize, f64) {
     const { assert!(L::WIDTH <= 4, "a lane group holds at most four beams") };
     let mut group = [0usize; 4];
-    let (mut filled, mut breaking) = (0, 0);
+    let (mut filled, mut breaking, mut power) = (0, 0, 0.0);
     for o in 0..status.len() {
         if status[o] != BEAM_OK {
             continue;
@@ -883,7 +969,9 @@ unsafe fn beam_block_lanes<L: Lane>(
         filled += 1;
         if filled == L::WIDTH {
             // SAFETY: every offset in `group` is below `status.len()`; the rest from the caller.
-            breaking += unsafe { beam_group::<L>(lo, &group, L::WIDTH, loads, status, input) };
+            let (b, p) = unsafe { beam_group::<L, DAMPED>(lo, &group, L::WIDTH, loads, status, input) };
+            breaking += b;
+            power += p;
             filled = 0;
         }
     }
@@ -891,42 +979,44 @@ unsafe fn beam_block_lanes<L: Lane>(
         let last = group[filled - 1];
         group[filled..].fill(last);
         // SAFETY: as above.
-        breaking += unsafe { beam_group::<L>(lo, &group, filled, loads, status, input) };
+        let (b, p) = unsafe { beam_group::<L, DAMPED>(lo, &group, filled, loads, status, input) };
+        breaking += b;
+        power += p;
     }
-    breaking
+    (breaking, power)
 }
 
 /// Deformation, failure check and load of one lane group of beams (block offsets `group`, the
-/// first `live` of them real).
+/// first `live` of them real); returns the beams that fail and the damping power of the others.
 ///
 /// # Safety
 /// Every offset in `group` is below `status.len()`, and the bounds of [`beam_block_lanes`] hold.
 #[inline(always)]
-unsafe fn beam_group<L: Lane>(
+unsafe fn beam_group<L: Lane, const DAMPED: bool>(
     lo: usize,
     group: &[usize; 4],
     live: usize,
     loads: &mut [BeamLoad],
     status: &mut [u8],
     input: BeamPassInput,
-) -> usize {
-    let BeamPassInput { pos, rot, beams, bp } = input;
+) -> (usize, f64) {
+    let BeamPassInput { pos, rot, beams, bp, damping } = input;
     // SAFETY (every `get_unchecked` below): k[l] = lo + group[l] < lo + status.len(), inside every
-    // per-beam array, and each end of beam k[l] is below pos.len() and rot.len() (the contract).
-    // Only the first `L::WIDTH` entries are read; the rest stay 0 (a constant the compiler drops).
-    // Written out, not `std::array::from_fn` (only `#[inline]`; see `M3::gather`).
+    // per-beam array, and each end of beam k[l] is below the particle arrays' lengths (the
+    // contract). Only the first `L::WIDTH` entries are read; the rest stay 0 (a constant the
+    // compiler drops). Written out, not `std::array::from_fn` (only `#[inline]`; see `M3::gather`).
     let index = |l: usize| if l < L::WIDTH { lo + group[l] } else { 0 };
     let k: [usize; 4] = [index(0), index(1), index(2), index(3)];
     let at = |v: &[f64], l: usize| unsafe { *v.get_unchecked(k[l]) };
     let end_of =
         |l: usize| if l < L::WIDTH { unsafe { beams.ends.get_unchecked(k[l]) }.map(|e| e as usize) } else { [0; 2] };
     let ends: [[usize; 2]; 4] = [end_of(0), end_of(1), end_of(2), end_of(3)];
-    let end = |side: usize| V3::<L>::gather(|l| unsafe { *pos.get_unchecked(ends[l][side]) });
+    let gather_end = |v: &[Vec3], side: usize| V3::<L>::gather(|l| unsafe { *v.get_unchecked(ends[l][side]) });
     let frame = |side: usize| M3::<L>::gather(|l| unsafe { *rot.get_unchecked(ends[l][side]) });
     let body = |v: &[[Vec3; 2]], side: usize| V3::<L>::gather(|l| unsafe { v.get_unchecked(k[l])[side] });
     let def = beam::deformation_lanes(
-        &end(0),
-        &end(1),
+        &gather_end(pos, 0),
+        &gather_end(pos, 1),
         &frame(0),
         &frame(1),
         &[body(&beams.axis_body, 0), body(&beams.axis_body, 1)],
@@ -938,12 +1028,30 @@ unsafe fn beam_group<L: Lane>(
             &def,
             L::from_fn(|l| at(&beams.strain_threshold, l)),
             L::from_fn(|l| at(&beams.bending_threshold, l)),
-            rule,
+            &rule,
         )
     });
-    let load = beam::load_lanes(&bp.section, &def);
+    let mut load = beam::load_lanes(&bp.section, &def);
+    let mut power = L::splat(0.0);
+    if DAMPED && let Some(d) = damping {
+        let tau = |m: usize| L::from_fn(|l| unsafe { d.time_s.get_unchecked(k[l])[m] });
+        let (vel, angvel) =
+            ([gather_end(d.vel, 0), gather_end(d.vel, 1)], [gather_end(d.angvel, 0), gather_end(d.angvel, 1)]);
+        let (damp, p) = beam::damping_load_lanes(
+            &bp.section,
+            &def,
+            [&vel[0], &vel[1]],
+            [&angvel[0], &angvel[1]],
+            [tau(0), tau(1), tau(2)],
+        );
+        load = beam::BeamLoadLanes {
+            force_j: load.force_j + damp.force_j,
+            torque: [load.torque[0] + damp.torque[0], load.torque[1] + damp.torque[1]],
+        };
+        power = p;
+    }
     let failing = terms.map_or(0, |t| t.fails_mask());
-    let mut breaking = 0;
+    let (mut breaking, mut dissipated) = (0, 0.0);
     for (l, &o) in group.iter().enumerate().take(live) {
         // SAFETY: o < status.len() == loads.len() (the contract).
         let (st, ld) = unsafe { (status.get_unchecked_mut(o), loads.get_unchecked_mut(o)) };
@@ -953,9 +1061,12 @@ unsafe fn beam_group<L: Lane>(
             breaking += 1;
         } else {
             *ld = load.lane(l);
+            if DAMPED {
+                dissipated += power.get(l);
+            }
         }
     }
-    breaking
+    (breaking, dissipated)
 }
 
 #[cfg(test)]
@@ -1011,7 +1122,7 @@ mod tests {
         }
         let mut beams = Beams::default();
         beams.push_unstressed(&particles, 0, 1, 0.02, 0.05);
-        let bp = BeamPhysics { section: BeamSection::circular(5e-4, 6e9, 6e9, 6.0), failure: None };
+        let bp = BeamPhysics { section: BeamSection::circular(5e-4, 6e9, 6e9, 6.0), failure: None, damping: None };
         let physics = verlet_physics(Some(bp));
         let mut sim = Simulation::new(physics, particles, beams, Loads::default());
         sim.beams.ends[0] = [0, 7];
@@ -1053,7 +1164,7 @@ mod tests {
             particles.rot[i] = rotation_matrix(&particles.quat[i]);
         }
         let section = BeamSection::circular(5e-4, 6e9, 6e9, 6.0).with_shear_flexibility(1.0);
-        let bp = BeamPhysics { section, failure: Some(CompressionRule::Symmetric) };
+        let bp = BeamPhysics { section, failure: Some(FailureRule::AS_PRINTED), damping: None };
         let physics = verlet_physics(Some(bp));
         let intact = beams.intact.clone();
         // `new` evaluates the forces once and so breaks beams already; undo that.
@@ -1080,7 +1191,7 @@ mod tests {
             );
             let exact = def.theta_sq_rad2.iter().any(|&t2| t2 > 0.05f64.powi(2));
             let fails =
-                beam::failure_terms(&def, b.strain_threshold[k], b.bending_threshold[k], CompressionRule::Symmetric)
+                beam::failure_terms(&def, b.strain_threshold[k], b.bending_threshold[k], &FailureRule::AS_PRINTED)
                     .fails();
             let got = &sim.beam_load[k];
             if !b.intact[k] {

@@ -125,6 +125,7 @@ pub const ENERGIES: TableSpec = TableSpec {
         ("friction_dissipated_j", F64, "J", "dissipated by friction"),
         ("background_damping_dissipated_j", F64, "J", "dissipated by background damping"),
         ("breakage_dissipated_j", F64, "J", "released by broken beams"),
+        ("beam_damping_dissipated_j", F64, "J", "dissipated by beam damping"),
         ("balance_j", F64, "J", "mechanical + dissipated - work in (constant in exact arithmetic)"),
     ],
 };
@@ -452,6 +453,7 @@ impl ParquetRecorder {
                     C::F64(e.friction_dissipated_j),
                     C::F64(e.background_damping_dissipated_j),
                     C::F64(e.breakage_dissipated_j),
+                    C::F64(e.beam_damping_dissipated_j),
                     C::F64(e.balance_j()),
                 ])?;
             }

@@ -198,6 +198,7 @@ impl RerunRecorder {
                     ("friction_dissipated_j", e.friction_dissipated_j),
                     ("background_damping_dissipated_j", e.background_damping_dissipated_j),
                     ("breakage_dissipated_j", e.breakage_dissipated_j),
+                    ("beam_damping_dissipated_j", e.beam_damping_dissipated_j),
                     ("balance_j", e.balance_j()),
                 ] {
                     rec.log(format!("energy/{name}"), &Scalars::single(v))?;

@@ -57,6 +57,9 @@ pub enum EndReason {
     /// Stopped by SIGINT/SIGTERM (Ctrl-C): the loop ended after the current step and every
     /// recorder closed its files.
     Interrupted,
+    /// The energy balance's relative error passed `end.max_balance_relative_error`: the run is
+    /// unstable or under-resolved, and ends `failed`.
+    BalanceExceeded,
 }
 
 impl EndReason {
@@ -67,6 +70,7 @@ impl EndReason {
             EndReason::Quiet => "quiet",
             EndReason::MaxTimeReached => "max_time_reached",
             EndReason::Interrupted => "interrupted",
+            EndReason::BalanceExceeded => "balance_exceeded",
         }
     }
 }
@@ -600,6 +604,9 @@ pub enum RunError {
     Io(std::io::Error),
     Record(RecordError),
     Config(String),
+    /// The energy balance left `end.max_balance_relative_error`; the outputs were written and
+    /// the status says `failed`.
+    BalanceExceeded(String),
 }
 
 impl std::fmt::Display for RunError {
@@ -610,6 +617,7 @@ impl std::fmt::Display for RunError {
             RunError::Io(e) => write!(f, "could not write the outputs: {e}"),
             RunError::Record(e) => write!(f, "recorder: {e}"),
             RunError::Config(e) => write!(f, "{e}"),
+            RunError::BalanceExceeded(e) => write!(f, "the run failed: {e}"),
         }
     }
 }
@@ -633,6 +641,22 @@ pub fn balance_error(start: &Energies, end: &Energies) -> f64 {
     let scale =
         start.mechanical_j().abs().max(end.plate_work_j.abs()).max(end.external_work_j.abs()).max(f64::MIN_POSITIVE);
     (end.balance_j() - start.balance_j()) / scale
+}
+
+/// Whether the balance error from `start` to `now` is within `bound` (a NaN error is not).
+fn balance_within(start: &Energies, now: &Energies, bound: f64) -> bool {
+    balance_error(start, now).abs() <= bound
+}
+
+/// Why a run's balance failed, for the status and the error.
+fn balance_message(start: &Energies, now: &Energies, bound: f64, time_s: f64) -> String {
+    format!(
+        "the energy balance's relative error reached {:.3e} at t = {:.3e} s, beyond end.max_balance_relative_error = {} \
+         (the time step is too large for the scene's stiffness or damping, or the scene is unstable)",
+        balance_error(start, now),
+        time_s,
+        crate::scene::fmt_number(bound)
+    )
 }
 
 /// Runs a scene to its end condition, publishing to the stages of `options.outputs` (or the
@@ -977,10 +1001,15 @@ fn drive(
             finish_status(RunState::Failed, sim.step, "non_finite", Some(e.to_string()), &[]);
             return Err(RunError::NonFinite(e));
         }
-        let n = tap.after_step(&mut publisher, &mut sim);
+        let (n, sampled) = tap.after_step_sampled(&mut publisher, &mut sim);
         if n > 0 {
             broken += n;
             last_break_s = Some(sim.time_s);
+        }
+        if let Some(e) = sampled
+            && !balance_within(&energies_start, &e, end.max_balance_relative_error)
+        {
+            break EndReason::BalanceExceeded;
         }
         if sim.step.is_multiple_of(100) {
             bar.set_position(sim.step);
@@ -1068,7 +1097,9 @@ fn drive(
         files.push(path.clone());
         summary.files = files;
         write_json(&path, &summary)?;
-        let state = if !summary.stage_faults.is_empty() {
+        let balance_failed = reason == EndReason::BalanceExceeded
+            || !balance_within(&energies_start, &energies_end, end.max_balance_relative_error);
+        let state = if !summary.stage_faults.is_empty() || balance_failed {
             RunState::Failed
         } else if reason == EndReason::Interrupted {
             RunState::Interrupted
@@ -1082,9 +1113,25 @@ fn drive(
                 let _ = std::fs::remove_dir_all(dir.join(j));
             }
         }
-        let error =
-            (!summary.stage_faults.is_empty()).then(|| format!("stage faults: {}", summary.stage_faults.join("; ")));
+        let mut errors = Vec::new();
+        if !summary.stage_faults.is_empty() {
+            errors.push(format!("stage faults: {}", summary.stage_faults.join("; ")));
+        }
+        if balance_failed {
+            errors.push(balance_message(&energies_start, &energies_end, end.max_balance_relative_error, sim.time_s));
+        }
+        let error = (!errors.is_empty()).then(|| errors.join("; "));
         finish_status(state, sim.step, reason.name(), error, &summary.files);
+    }
+    if reason == EndReason::BalanceExceeded
+        || !balance_within(&energies_start, &energies_end, end.max_balance_relative_error)
+    {
+        return Err(RunError::BalanceExceeded(balance_message(
+            &energies_start,
+            &energies_end,
+            end.max_balance_relative_error,
+            sim.time_s,
+        )));
     }
     Ok(summary)
 }

@@ -319,7 +319,8 @@ pub fn physics_of(scene: &Scene) -> Physics {
                 m.beam_shear_prefactor,
             )
             .with_shear_flexibility(m.beam_shear_flexibility),
-            failure: it.beam_failure.then_some(scene.failure.compression),
+            failure: it.beam_failure.then(|| scene.failure.rule()),
+            damping: m.beam_damping(),
         }),
         pair_contact: it.particle_contact.then_some(PairContactPhysics {
             law: ContactLaw { effective_modulus_pa: pair_modulus, damping, friction },

@@ -18,7 +18,7 @@ pub use validate::{SceneError, SceneErrors, fmt_number, validate};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-use crate::engine::beam::CompressionRule;
+use crate::engine::beam::{BendingMeasure, CompressionRule};
 use crate::engine::integrate::{GearC0, Scheme};
 
 #[derive(Clone, Debug, Serialize, Deserialize)]
@@ -207,6 +207,13 @@ pub struct Material {
     /// (dimensionless, default 0 = Euler–Bernoulli; model.md §2.2, §11.1). Φ = 1 gives [C08]
     /// Eq. 3's printed shear force 3EI/L² in a moment-balanced element. Needs a prefactor of 6.
     pub beam_shear_flexibility: f64,
+    /// Damping ratio ζ of each beam's axial two-sphere mode (dimensionless, default 0: no beam
+    /// damping; model.md §4.2, §11.3; `engine::beam::damping_time_constants`).
+    pub beam_damping_ratio_axial: f64,
+    /// ζ of each beam's bending mode (the two spheres counter-rotating across the chord).
+    pub beam_damping_ratio_bending: f64,
+    /// ζ of each beam's torsion mode (the two spheres counter-twisting about the chord).
+    pub beam_damping_ratio_torsion: f64,
 }
 
 impl Default for Material {
@@ -221,6 +228,9 @@ impl Default for Material {
             beam_diameter_m: 0.5e-3,
             beam_shear_prefactor: 6.0,
             beam_shear_flexibility: 0.0,
+            beam_damping_ratio_axial: 0.0,
+            beam_damping_ratio_bending: 0.0,
+            beam_damping_ratio_torsion: 0.0,
         }
     }
 }
@@ -235,7 +245,38 @@ pub struct Failure {
     pub bending_scale_rad: f64,
     /// Weibull shape k, shared by both thresholds.
     pub weibull_shape: f64,
+    /// How compression enters the strain term (model.md §3, §11.4).
     pub compression: CompressionRule,
+    /// r of `compression = "separate"`: a compressed beam breaks at ε = −r·ε_th (r > 0).
+    pub compressive_threshold_ratio: Option<f64>,
+    /// What the bending term measures (model.md §11.5).
+    pub bending_measure: BendingMeasure,
+    /// Whether the bending term counts while the beam is compressed.
+    pub bending_in_compression: bool,
+}
+
+impl Failure {
+    /// The engine's rule for these readings (the ratio defaults to 1 where it is not used).
+    pub fn rule(&self) -> crate::engine::beam::FailureRule {
+        crate::engine::beam::FailureRule {
+            bending: self.bending_measure,
+            bending_in_compression: self.bending_in_compression,
+            ..crate::engine::beam::FailureRule::AS_PRINTED
+        }
+        .with_compression(self.compression, self.compressive_threshold_ratio.unwrap_or(1.0))
+    }
+}
+
+impl Material {
+    /// The beam damping this material declares: `None` when every ratio is 0.
+    pub fn beam_damping(&self) -> Option<crate::engine::beam::BeamDamping> {
+        let ratios = [self.beam_damping_ratio_axial, self.beam_damping_ratio_bending, self.beam_damping_ratio_torsion];
+        ratios.iter().any(|&r| r != 0.0).then_some(crate::engine::beam::BeamDamping {
+            axial_ratio: ratios[0],
+            bending_ratio: ratios[1],
+            torsion_ratio: ratios[2],
+        })
+    }
 }
 
 impl Default for Failure {
@@ -245,6 +286,9 @@ impl Default for Failure {
             bending_scale_rad: 3f64.to_radians(),
             weibull_shape: 3.0,
             compression: CompressionRule::Symmetric,
+            compressive_threshold_ratio: None,
+            bending_measure: BendingMeasure::Chord,
+            bending_in_compression: true,
         }
     }
 }
@@ -373,12 +417,16 @@ pub struct End {
     pub time_s: Option<f64>,
     pub quiet_time_s: f64,
     pub max_time_s: f64,
+    /// Largest |relative error| of the energy balance (as `energy_balance_relative_error` in
+    /// summary.json) that a run may reach: checked at every energy sample and at the end; a run
+    /// beyond it stops and ends `failed`, since its numbers are no longer the model's.
+    pub max_balance_relative_error: f64,
 }
 
 impl Default for End {
     fn default() -> Self {
         // [C08] stops once no beam has broken for 50 µs.
-        Self { time_s: None, quiet_time_s: 50e-6, max_time_s: 400e-6 }
+        Self { time_s: None, quiet_time_s: 50e-6, max_time_s: 400e-6, max_balance_relative_error: 0.01 }
     }
 }
 

@@ -1,6 +1,7 @@
 //! Range checks of a scene, before anything runs. Every problem is reported, not just the first.
 
 use super::{Recorder, Scene, TargetKind};
+use crate::engine::beam::CompressionRule;
 
 /// One problem of a scene: the field, the value found and what is allowed.
 #[derive(Clone, Debug, PartialEq)]
@@ -168,6 +169,10 @@ pub const MIN_STEPS_PER_PERIOD: f64 = 20.0;
 /// c·Δt of the velocity in one step; beyond 1 it reverses the velocity (no longer a drag) and
 /// beyond 2 it grows without bound.
 pub const MAX_DRAG_PER_STEP: f64 = 1.0;
+
+/// Largest beam damping ratio ζ: ten times critical. Beyond critical a mode no longer
+/// oscillates, and the time-step guard shrinks the step in proportion to ζ (engine::guards).
+pub const MAX_BEAM_DAMPING_RATIO: f64 = 10.0;
 
 /// A number for a message: Rust's shortest round-trip decimal from 10⁻⁶ to 10¹⁶, the shortest
 /// round-trip scientific form (`1e-300`, `-3e-9`) outside, where the decimal would spell out
@@ -374,6 +379,29 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     c.positive("failure.strain_scale", f.strain_scale);
     c.positive("failure.bending_scale_rad", f.bending_scale_rad);
     c.positive("failure.weibull_shape", f.weibull_shape);
+    match (f.compression, f.compressive_threshold_ratio) {
+        (CompressionRule::Separate, Some(r)) => {
+            c.positive("failure.compressive_threshold_ratio", r);
+        }
+        (CompressionRule::Separate, None) => c.0.push(SceneError::new(
+            "failure.compressive_threshold_ratio",
+            "absent",
+            "a finite number > 0 when failure.compression = \"separate\" (a compressed beam breaks at ε = −r·ε_th)",
+        )),
+        (_, Some(r)) => c.push(
+            "failure.compressive_threshold_ratio",
+            r,
+            "absent unless failure.compression = \"separate\" (\"symmetric\" is r = 1, \"tension_only\" r = ∞)",
+        ),
+        (_, None) => {}
+    }
+    for (field, ratio) in [
+        ("material.beam_damping_ratio_axial", m.beam_damping_ratio_axial),
+        ("material.beam_damping_ratio_bending", m.beam_damping_ratio_bending),
+        ("material.beam_damping_ratio_torsion", m.beam_damping_ratio_torsion),
+    ] {
+        c.non_negative_up_to(field, ratio, MAX_BEAM_DAMPING_RATIO, " (a damping ratio; 1 is critical damping)");
+    }
     let ct = &scene.contact;
     match ct.damping {
         super::DampingSpec::Rate { gamma_n_per_s } => c.non_negative("contact.damping.gamma_n_per_s", gamma_n_per_s),
@@ -459,6 +487,7 @@ pub fn validate(scene: &Scene) -> Result<(), SceneErrors> {
     } else {
         c.duration("end.max_time_s", e.max_time_s, dt);
     }
+    c.positive("end.max_balance_relative_error", e.max_balance_relative_error);
     let quiet_ok = c.positive("end.quiet_time_s", e.quiet_time_s);
     if e.time_s.is_none() && quiet_ok && e.max_time_s.is_finite() && e.quiet_time_s > e.max_time_s {
         c.push(

@@ -418,7 +418,7 @@ pub fn stiffness_ramp(
         time_step_s: p.max_time_step_s,
         scheme: Scheme::Verlet,
         gear_c0: GearC0::ThreeSixteenths,
-        beams: Some(BeamPhysics { section: section(p.final_beam_modulus_pa), failure: None }),
+        beams: Some(BeamPhysics { section: section(p.final_beam_modulus_pa), failure: None, damping: None }),
         pair_contact: Some(PairContactPhysics {
             law: ContactLaw {
                 effective_modulus_pa: p.contact_modulus_pa,
@@ -440,13 +440,15 @@ pub fn stiffness_ramp(
     let stages = p.stages.max(1);
     let first = |k: u32| (k as f64 / stages as f64, g0 * (1.0 - k as f64 / stages as f64));
     let (frac, g) = first(1);
-    physics.beams = Some(BeamPhysics { section: section(frac * p.final_beam_modulus_pa), failure: None });
+    physics.beams =
+        Some(BeamPhysics { section: section(frac * p.final_beam_modulus_pa), failure: None, damping: None });
     let loads = field_loads(&particles, g);
     let mut sim = Simulation::new(physics, particles, beams, loads);
     bar.set_length(stages as u64 * p.steps_per_stage);
     for k in 1..=stages {
         let (frac, g) = first(k);
-        sim.physics.beams = Some(BeamPhysics { section: section(frac * p.final_beam_modulus_pa), failure: None });
+        sim.physics.beams =
+            Some(BeamPhysics { section: section(frac * p.final_beam_modulus_pa), failure: None, damping: None });
         sim.loads = field_loads(&sim.particles, g);
         for _ in 0..p.steps_per_stage {
             sim.step().map_err(|e| SpecimenError::Dynamics(e.to_string()))?;

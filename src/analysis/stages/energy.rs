@@ -71,6 +71,7 @@ impl EnergyStage {
             Cell::F64(e.friction_dissipated_j),
             Cell::F64(e.background_damping_dissipated_j),
             Cell::F64(e.breakage_dissipated_j),
+            Cell::F64(e.beam_damping_dissipated_j),
             Cell::F64(e.dissipated_j()),
             Cell::F64(e.plate_work_j),
             Cell::F64(self.work_in_j),
@@ -95,7 +96,7 @@ impl EnergyStage {
         let external = last.external_work_j - first.external_work_j;
         let input = initial + plate + external;
         let drift = last.balance_j() - first.balance_j();
-        let rows: [(&str, &str, f64); 11] = [
+        let rows: [(&str, &str, f64); 12] = [
             ("initial_mechanical", "source", initial),
             ("plate_work", "source", plate),
             ("external_work", "source", external),
@@ -110,6 +111,7 @@ impl EnergyStage {
                 last.background_damping_dissipated_j - first.background_damping_dissipated_j,
             ),
             ("breakage", "sink", last.breakage_dissipated_j - first.breakage_dissipated_j),
+            ("beam_damping", "sink", last.beam_damping_dissipated_j - first.beam_damping_dissipated_j),
             // Sinks + (−drift) = sources: the energy the books lack closes them. It is named apart
             // from `balance_drift_j` (energy_balance, analysis_summary), whose sign it reverses.
             ("unaccounted", "sink", -drift),
