@@ -180,6 +180,17 @@ enum Command {
         #[arg(long)]
         modes: Option<PathBuf>,
     },
+    /// The fidelity numbers of runs (tables/analysis_summary.parquet): broken-beam fraction,
+    /// single-particle mass fraction, M_max, N_f and the damage by height band, per run and as
+    /// mean ± standard deviation over several.
+    Fidelity {
+        /// Run folders (`sonofrag impact --out RUN`).
+        #[arg(required = true)]
+        runs: Vec<PathBuf>,
+        /// Also write the numbers (fractions, as in analysis_summary) to this JSON file.
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
     /// Check a scene and print every problem, without running it.
     Check { scene: PathBuf },
     /// Build a specimen by the paper's recipe (model.md §7) and write it with its quality report.
@@ -511,6 +522,16 @@ fn run_command(command: Command) -> ExitCode {
                 }
             }
         }
+        Command::Fidelity { runs, json } => match sonofrag::analysis::fidelity::command(&runs, json.as_deref()) {
+            Ok(table) => {
+                sonofrag::out!("{table}");
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("error: {e}");
+                ExitCode::FAILURE
+            }
+        },
         Command::Bench { case } => match sonofrag::bench::command(&case) {
             Ok(table) => {
                 sonofrag::out!("{table}");

@@ -11,6 +11,7 @@
 //!   [SEED] Fig. 6a, model.md §8).
 //! * (c) [`DamageMap`]: axisymmetric (r, z) map of broken / initial beams.
 //! * (d) [`damage_front`]: height of the newest failures above the plate against time.
+//! * (e) [`HeightBands`]: broken / initial beams in four equal slices of the initial height.
 
 use nalgebra::Vector3;
 use std::f64::consts::{PI, TAU};
@@ -380,6 +381,67 @@ pub fn damage_front(
         .collect())
 }
 
+// ---------------------------------------------------------------------------------------------
+// (e) damage by height band
+
+/// Number of height bands of [`HeightBands`] (and of the `*_band{k}` columns of
+/// `analysis_summary`).
+pub const HEIGHT_BANDS: usize = 4;
+
+/// Broken / initial beams in [`HEIGHT_BANDS`] equal slices of the specimen's initial height: from
+/// the lowest sphere bottom `bottom_m` to the highest sphere top `top_m` of the initial
+/// configuration, band thickness h = (top − bottom) / 4. Band k (0-based here, 1-based in the
+/// table columns) holds the beams whose initial midpoint z lies in [bottom + k·h, bottom + (k+1)·h);
+/// band 0 is next to the plate (impact along −z). A midpoint is always strictly between the lowest
+/// bottom and the highest top, so every beam has a band (rounding at the two ends is clamped in).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HeightBands {
+    /// Band thickness h \[m].
+    pub band_height_m: f64,
+    pub initial: [u64; HEIGHT_BANDS],
+    pub broken: [u64; HEIGHT_BANDS],
+}
+
+impl HeightBands {
+    /// Counts the beams with initial midpoint heights `midpoint_z_m` \[m], `broken[b]` whether
+    /// beam b is broken at the end.
+    pub fn new(bottom_m: f64, top_m: f64, midpoint_z_m: &[f64], broken: &[bool]) -> Result<Self> {
+        if !(bottom_m.is_finite() && top_m.is_finite() && top_m > bottom_m) {
+            bail!("HeightBands::new: need finite bottom < top; got {bottom_m}, {top_m}");
+        }
+        if midpoint_z_m.len() != broken.len() {
+            bail!("HeightBands::new: {} midpoints for {} flags", midpoint_z_m.len(), broken.len());
+        }
+        if let Some(z) = midpoint_z_m.iter().find(|z| !z.is_finite()) {
+            bail!("HeightBands::new: non-finite midpoint height {z}");
+        }
+        let h = (top_m - bottom_m) / HEIGHT_BANDS as f64;
+        let mut out = Self { band_height_m: h, initial: [0; HEIGHT_BANDS], broken: [0; HEIGHT_BANDS] };
+        for (&z, &b) in midpoint_z_m.iter().zip(broken) {
+            let k = (((z - bottom_m) / h).floor().max(0.0) as usize).min(HEIGHT_BANDS - 1);
+            out.initial[k] += 1;
+            out.broken[k] += b as u64;
+        }
+        Ok(out)
+    }
+
+    /// Broken / initial beams of each band; NaN for a band that holds no beam.
+    pub fn broken_fraction(&self) -> [f64; HEIGHT_BANDS] {
+        std::array::from_fn(|k| ratio(self.broken[k], self.initial[k]))
+    }
+
+    /// Broken beams of each band / all broken beams; NaN when none broke.
+    pub fn break_share(&self) -> [f64; HEIGHT_BANDS] {
+        let all: u64 = self.broken.iter().sum();
+        std::array::from_fn(|k| ratio(self.broken[k], all))
+    }
+}
+
+/// a / b, NaN for b = 0.
+fn ratio(a: u64, b: u64) -> f64 {
+    if b == 0 { f64::NAN } else { a as f64 / b as f64 }
+}
+
 fn check_ends(ends: &[[u32; 2]], n: usize, who: &str) -> Result<()> {
     if let Some((b, e)) = ends.iter().enumerate().find(|(_, e)| e[0] as usize >= n || e[1] as usize >= n) {
         bail!("{who}: beam {b} = {e:?} refers past {n} particles");
@@ -580,5 +642,24 @@ mod tests {
         windows[59].1 = windows[59].1.max(20_000.0 * dt);
         let f = damage_front(&on_edges, &[1e-3; 5], &windows).unwrap();
         assert_eq!(f.iter().map(|p| p.n_failures).sum::<usize>(), 5, "{f:?}");
+    }
+
+    #[test]
+    fn height_bands_by_hand() {
+        // Height 0.4 m from 1.0 to 1.4 m: bands of 0.1 m. Midpoints 1.05, 1.15, 1.18, 1.35 and
+        // 1.399 fall in bands 0, 1, 1, 3, 3; the beams at 1.15 and 1.35 are broken.
+        let z = [1.05, 1.15, 1.18, 1.35, 1.399];
+        let b = HeightBands::new(1.0, 1.4, &z, &[false, true, false, true, false]).unwrap();
+        assert!((b.band_height_m - 0.1).abs() < 1e-15);
+        assert_eq!((b.initial, b.broken), ([1, 2, 0, 2], [0, 1, 0, 1]));
+        let f = b.broken_fraction();
+        assert_eq!((f[0], f[1], f[3]), (0.0, 0.5, 0.5));
+        assert!(f[2].is_nan(), "no beam in band 2");
+        assert_eq!(b.break_share(), [0.0, 0.5, 0.0, 0.5]);
+        // Without breaks the shares are undefined; bad extents and lengths are errors.
+        let none = HeightBands::new(1.0, 1.4, &z, &[false; 5]).unwrap();
+        assert!(none.break_share().iter().all(|s| s.is_nan()));
+        assert!(HeightBands::new(1.0, 1.0, &z, &[false; 5]).is_err());
+        assert!(HeightBands::new(1.0, 1.4, &z, &[false; 4]).is_err());
     }
 }

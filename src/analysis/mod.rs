@@ -5,6 +5,7 @@
 
 pub mod damage;
 pub mod error;
+pub mod fidelity;
 pub mod fragments;
 mod lm;
 pub mod mass_distribution;

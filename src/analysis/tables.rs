@@ -225,7 +225,8 @@ pub const ENERGY_BALANCE: TableSpec = TableSpec {
         ("friction_dissipated_j", F64, "J", "dissipated by friction"),
         ("background_damping_dissipated_j", F64, "J", "dissipated by background damping"),
         ("breakage_dissipated_j", F64, "J", "released by broken beams"),
-        ("dissipated_j", F64, "J", "sum of the five dissipation channels"),
+        ("beam_damping_dissipated_j", F64, "J", "dissipated by beam damping"),
+        ("dissipated_j", F64, "J", "sum of the six dissipation channels"),
         ("plate_work_j", F64, "J", "net work done by the plate on the sample"),
         ("plate_work_in_j", F64, "J", "sum of positive plate-work increments between samples (pumped in)"),
         ("plate_work_out_j", F64, "J", "minus the sum of negative increments (taken out by the plate)"),
@@ -314,8 +315,39 @@ pub const ANALYSIS_SUMMARY: TableSpec = TableSpec {
             "1",
             "final_mechanical_j / initial_mechanical_j: above 1 the plate pumped energy in (the seed's Fig. 2a)",
         ),
+        (
+            "broken_beam_fraction",
+            F64,
+            "1",
+            "broken_beams / beams intact at the start (Topology, t = 0); NaN without beams",
+        ),
+        (
+            "single_particle_mass_fraction",
+            F64,
+            "1",
+            "mass in fragments of exactly one particle at the end (beam partition) / total mass",
+        ),
+        (
+            "band_height_m",
+            F64,
+            "m",
+            "thickness h of the 4 height bands: initial height (lowest sphere bottom to highest sphere top, first frame) / 4; band k spans [(k-1) h, k h) above the lowest bottom, band 1 next to the plate",
+        ),
+        ("broken_beam_fraction_band1", F64, "1", BAND_FRACTION),
+        ("broken_beam_fraction_band2", F64, "1", BAND_FRACTION),
+        ("broken_beam_fraction_band3", F64, "1", BAND_FRACTION),
+        ("broken_beam_fraction_band4", F64, "1", BAND_FRACTION),
+        ("break_share_band1", F64, "1", BAND_SHARE),
+        ("break_share_band2", F64, "1", BAND_SHARE),
+        ("break_share_band3", F64, "1", BAND_SHARE),
+        ("break_share_band4", F64, "1", BAND_SHARE),
     ],
 };
+
+/// Description of the `broken_beam_fraction_band{k}` columns.
+const BAND_FRACTION: &str = "of the beams whose initial midpoint lies in height band k (the column suffix; band 1 next to the plate, see band_height_m), the fraction broken at the end; NaN if the band holds no beam";
+/// Description of the `break_share_band{k}` columns.
+const BAND_SHARE: &str = "broken beams whose initial midpoint lies in height band k (the column suffix) / all broken beams; NaN if none broke";
 
 /// Every analysis table.
 pub const TABLES: [&TableSpec; 14] = [

@@ -13,7 +13,10 @@
 //! - `damage_front`: every `front_window_s`, the breaks of the last window and their maximum and
 //!   mean height above the plate (the plate height of the latest `TargetState` at the break);
 //! - the failure-mode shares for the summary: tension, compression (strain term larger, by the
-//!   sign of the strain) and bending, and breaks in the contact zone.
+//!   sign of the strain) and bending, and breaks in the contact zone;
+//! - for the summary, broken / initial beams in four equal height bands of the initial
+//!   configuration (lowest sphere bottom to highest sphere top, [`HeightBands`]), by the same
+//!   initial midpoints as the damage map.
 //!
 //! Everything is computed in `finish` from the stored breaks (a few tens of bytes each), in
 //! message order, so live and replay give identical tables.
@@ -25,7 +28,7 @@ use std::sync::Arc;
 use nalgebra::Vector3;
 
 use super::{AnalysisOptions, DamageEnd, MAX_TABLE_ROWS, Pen, close, need_topology, to_vectors, window_count};
-use crate::analysis::damage::{AzimuthalCorrelation, DamageMap, PolarOrientation, damage_front};
+use crate::analysis::damage::{AzimuthalCorrelation, DamageMap, HeightBands, PolarOrientation, damage_front};
 use crate::analysis::error::{AnalysisError, Result, bail};
 use crate::analysis::tables;
 use crate::bus::{Message, Topology};
@@ -53,6 +56,8 @@ struct Reference {
     radius_m: f64,
     /// Lowest particle bottom, the plate height when no `TargetState` arrives.
     lowest_m: f64,
+    /// Highest particle top: with `lowest_m` the specimen's initial height (the height bands).
+    highest_m: f64,
 }
 
 pub struct DamageStage {
@@ -107,7 +112,9 @@ impl DamageStage {
                 let c = position_m.iter().zip(&t.mass_kg).fold(Vector3::zeros(), |a, (p, m)| a + *m * p) / total;
                 let radius_m = position_m.iter().zip(&t.radius_m).map(|(p, r)| (p - c).norm() + r).fold(0.0, f64::max);
                 let lowest_m = position_m.iter().zip(&t.radius_m).map(|(p, r)| p.z - r).fold(f64::INFINITY, f64::min);
-                self.reference = Some(Reference { position_m, axis_xy_m: [c.x, c.y], radius_m, lowest_m });
+                let highest_m =
+                    position_m.iter().zip(&t.radius_m).map(|(p, r)| p.z + r).fold(f64::NEG_INFINITY, f64::max);
+                self.reference = Some(Reference { position_m, axis_xy_m: [c.x, c.y], radius_m, lowest_m, highest_m });
             }
             Message::TargetState(s) => {
                 self.initial_plate_m.get_or_insert(s.plate_height_m);
@@ -286,6 +293,10 @@ impl DamageStage {
             points.clear();
             points.extend(self.breaks.iter().map(|b| b.midpoint_m));
             all.add(&points, reference.axis_xy_m, min_radius_m)?;
+            // The same initially intact beams and initial midpoints as the damage map.
+            let mid_z: Vec<f64> = mids.iter().map(|m| m.z).collect();
+            let broken_end: Vec<bool> = intact_end.iter().map(|&ok| !ok).collect();
+            let bands = HeightBands::new(reference.lowest_m, reference.highest_m, &mid_z, &broken_end)?;
             pen.put_damage(DamageEnd {
                 tension: count(&|b| b.mode == FailureMode::Strain && b.strain > 0.0),
                 compression: count(&|b| b.mode == FailureMode::Strain && b.strain <= 0.0),
@@ -293,6 +304,7 @@ impl DamageStage {
                 contact_zone: count(&|b| mid_of(b.beam as usize).z - plate0 < zone_m),
                 contact_zone_height_m: zone_m,
                 azimuthal_peak_rad: all.first_peak_rad(o.azimuth_peak_min_angle_rad, 1).unwrap_or(f64::NAN),
+                bands,
             });
         }
         Ok(files)

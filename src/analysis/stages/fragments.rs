@@ -118,6 +118,8 @@ impl FragmentStage {
             let masses: Vec<f64> = stats.iter().map(|s| s.mass_kg).collect();
             let m = mass_moments(&masses)?;
             let total: f64 = topo.mass_kg.iter().sum();
+            // A fold from +0 (an empty f64 sum is −0).
+            let single = stats.iter().filter(|s| s.n_particles == 1).fold(0.0, |a, s| a + s.mass_kg);
             pen.put_fragments(FragmentEnd {
                 fragments: m.n_fragments as u64,
                 m_max: m.m_max,
@@ -125,6 +127,7 @@ impl FragmentStage {
                 mean_mass: or_nan(m.mean_mass),
                 fragments_touching: touching,
                 mass_conservation_error: (m.total_mass_kg - total) / total,
+                single_particle_mass_fraction: single / total,
                 labels: tracker.labels().to_vec(),
             });
         }

@@ -357,6 +357,8 @@ pub struct FragmentEnd {
     /// NaN when grouping is off.
     pub fragments_touching: f64,
     pub mass_conservation_error: f64,
+    /// Mass in fragments of exactly one particle at the end / total mass.
+    pub single_particle_mass_fraction: f64,
     /// Fragment id of each particle at the end (beam partition).
     pub labels: Vec<u32>,
 }
@@ -382,6 +384,8 @@ pub struct DamageEnd {
     pub contact_zone: u64,
     pub contact_zone_height_m: f64,
     pub azimuthal_peak_rad: f64,
+    /// Broken / initial beams by height band of the initial configuration.
+    pub bands: crate::analysis::damage::HeightBands,
 }
 
 /// End values of the energy stage.

@@ -10,11 +10,23 @@
 //! A_new = 2 · (surface beams) · π d_b²/4, and the specific energy is dissipated energy / A_new
 //! \[J/m²]. It is a proxy of the new surface (a bond stands for the contact face between two
 //! spheres, not for a measured area); see docs/decisions.md.
+//!
+//! **Fidelity** (does the ball split along meridional cracks, or is it crushed from the contact
+//! up?): `broken_beam_fraction` = broken beams / beams intact in the `Topology` (t = 0);
+//! `single_particle_mass_fraction` = mass in one-particle fragments of the final beam partition
+//! / total mass (fragment stage); and by height band of the initial configuration (four equal
+//! slices from the lowest sphere bottom to the highest sphere top, band 1 next to the plate,
+//! each beam by its initial midpoint; damage stage, [`HeightBands`]) the broken fraction of the
+//! band's beams and the band's share of all breaks. `sonofrag fidelity` prints them
+//! (`analysis::fidelity`).
+//!
+//! [`HeightBands`]: crate::analysis::damage::HeightBands
 
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use super::{Board, close, need_topology};
+use crate::analysis::damage::HEIGHT_BANDS;
 use crate::analysis::error::{AnalysisError, Result};
 use crate::analysis::tables;
 use crate::bus::{Message, RunStart, Topology};
@@ -84,6 +96,12 @@ impl SummaryStage {
         let per_beam = |x: f64| if n_broken > 0 { x / n_broken as f64 } else { nan };
         let dissipated = e.map_or(nan, |e| e.dissipated_j);
         let name = self.run_start.as_ref().map_or("", |r| r.scene_name.as_str());
+        // Fidelity: broken over the beams intact at the start, and the damage by height band.
+        let initial_beams = self.topology.as_ref().map_or(0, |t| t.intact.iter().filter(|&&ok| ok).count());
+        let broken_fraction = if initial_beams > 0 { n_broken as f64 / initial_beams as f64 } else { nan };
+        let bands = d.map(|d| d.bands);
+        let band_fraction = bands.map_or([nan; HEIGHT_BANDS], |b| b.broken_fraction());
+        let band_share = bands.map_or([nan; HEIGHT_BANDS], |b| b.break_share());
         let mut t = Table::create(&self.dir, &tables::ANALYSIS_SUMMARY)?;
         t.push(&[
             Cell::Str(Some(name)),
@@ -125,6 +143,17 @@ impl SummaryStage {
             Cell::F64(e.map_or(nan, |e| e.balance_drift_j)),
             Cell::F64(e.map_or(nan, |e| e.final_mechanical_j)),
             Cell::F64(e.map_or(nan, |e| e.final_mechanical_j / e.initial_mechanical_j)),
+            Cell::F64(broken_fraction),
+            Cell::F64(f.map_or(nan, |f| f.single_particle_mass_fraction)),
+            Cell::F64(bands.map_or(nan, |b| b.band_height_m)),
+            Cell::F64(band_fraction[0]),
+            Cell::F64(band_fraction[1]),
+            Cell::F64(band_fraction[2]),
+            Cell::F64(band_fraction[3]),
+            Cell::F64(band_share[0]),
+            Cell::F64(band_share[1]),
+            Cell::F64(band_share[2]),
+            Cell::F64(band_share[3]),
         ])?;
         Ok(vec![close(t)?])
     }
