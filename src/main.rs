@@ -282,6 +282,11 @@ enum Command {
         /// No progress bars.
         #[arg(long)]
         quiet: bool,
+        /// Fit the free parameters of this fit file (TOML: scene, bar, ball, material_out,
+        /// [[free]] parameter/min/max, [targets]) to the bar's targets, then check the result
+        /// (src/calibrate/inverse.rs). --bar, --ball, --scene and --only come from the file.
+        #[arg(long, conflicts_with_all = ["ball", "bar", "scene", "only"])]
+        fit: Option<PathBuf>,
     },
 }
 
@@ -612,6 +617,7 @@ fn run_command(command: Command) -> ExitCode {
             impact_velocity_m_per_s,
             wave_threshold_fraction,
             quiet,
+            fit,
         } => {
             use sonofrag::calibrate::{CalibrateOptions, ImpactOptions, TensionOptions, calibrate};
             let options = CalibrateOptions {
@@ -629,6 +635,27 @@ fn run_command(command: Command) -> ExitCode {
                 progress: !quiet,
                 command_line: std::env::args().collect(),
             };
+            if let Some(fit_file) = fit {
+                use sonofrag::calibrate::inverse;
+                let result = inverse::read_spec(&fit_file).and_then(|spec| inverse::fit(spec, &fit_file, &options));
+                return match result {
+                    Ok(report) => {
+                        sonofrag::out!("{}", report.table());
+                        if let Some(checks) = &report.checks {
+                            sonofrag::out!("checks of the fitted material:\n{}", checks.table());
+                        }
+                        sonofrag::outln!("material in {}", report.material_out);
+                        if let Some(out) = out {
+                            sonofrag::outln!("report in {}", out.display());
+                        }
+                        ExitCode::SUCCESS
+                    }
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        ExitCode::FAILURE
+                    }
+                };
+            }
             match calibrate(&options) {
                 Ok(report) => {
                     sonofrag::out!("{}", report.table());

@@ -254,3 +254,78 @@ fn write_lattice_stand_in_specimens() {
         println!("{name}: {} particles, {} beams", s.n_particles(), s.n_beams());
     }
 }
+
+/// `calibrate --fit` recovers the beam modulus and the strain scale that made the targets. On the
+/// 12×6×6 cubic lattice above with drawn thresholds (Weibull k = 50, so nearly equal), the bar's
+/// E is E_b·A_b/a² and its strength ≈ E·ε_f with ε_f ∝ ε0, so (E, σ) determine (E_b, ε0). The
+/// targets are the measurements of a run at E_b = 6 GPa, ε0 = 0.02, each with a 1 % band; the
+/// fit starts at (3 GPa, 0.01).
+#[test]
+fn calibrate_fit_recovers_the_parameters_a_bar_was_measured_with() {
+    use sonofrag::calibrate::CalibrateOptions;
+    use sonofrag::calibrate::inverse::{FitSpec, fit, read_spec};
+    let dir = temp_dir("fit");
+    let mut bar = cubic_bar([12, 6, 6], 0.0);
+    (bar.strain_threshold, bar.bending_threshold_rad) = (None, None);
+    let bar_dir = dir.join("bar");
+    write_specimen(&bar_dir, &bar, &SpecimenMeta { seed: 0, build_params: serde_json::json!({}) }).unwrap();
+    let scene_path = dir.join("scene.toml");
+    std::fs::write(&scene_path, "[particles]\n[integrator]\ntime_step_s = 1e-8\n[failure]\nweibull_shape = 50.0\n")
+        .unwrap();
+    let tension = TensionOptions { strain_rate_per_s: 200.0, clamp_thickness_m: 0.6e-3, ..Default::default() };
+    // The truth.
+    let truth =
+        base("[particles]\n[integrator]\ntime_step_s = 1e-8\n[failure]\nweibull_shape = 50.0\nstrain_scale = 0.02\n");
+    let built = build(&tension_scene(&truth, &bar_dir).unwrap()).unwrap_or_else(|e| panic!("{e}"));
+    let m = tension::run(built, &tension, &indicatif::ProgressBar::hidden()).unwrap();
+    println!("truth: E = {:.6e} Pa, σ = {:.6e} Pa, ε_f = {:.5}", m.youngs_modulus_pa, m.strength_pa, m.failure_strain);
+    let fit_path = dir.join("fit.toml");
+    std::fs::write(
+        &fit_path,
+        format!(
+            "scene = \"scene.toml\"\nbar = \"bar\"\nmaterial_out = \"fitted.toml\"\nmax_bar_runs = 25\n\
+             converged_residual = 0.1\n\
+             [[free]]\nparameter = \"material.beam_youngs_modulus_pa\"\nmin = 2e9\nmax = 12e9\nstart = 3e9\n\
+             [[free]]\nparameter = \"failure.strain_scale\"\nmin = 0.005\nmax = 0.03\nstart = 0.01\n\
+             [targets]\nyoungs_modulus_pa = {{ value = {e:e}, tolerance = {de:e} }}\n\
+             strength_pa = {{ value = {s:e}, tolerance = {ds:e} }}\n",
+            e = m.youngs_modulus_pa,
+            de = 0.01 * m.youngs_modulus_pa,
+            s = m.strength_pa,
+            ds = 0.01 * m.strength_pa
+        ),
+    )
+    .unwrap();
+    let spec: FitSpec = read_spec(&fit_path).unwrap();
+    let options = CalibrateOptions { tension, command_line: vec!["test".into()], ..Default::default() };
+    let report = fit(spec, &fit_path, &options).unwrap_or_else(|e| panic!("{e}"));
+    println!("{}", report.table());
+    let value = |k: usize| report.parameters[k].value;
+    // Converged to 0.1 of a 1 % band: 0.1 % in E and σ, hence 0.1 % in E_b and ~0.2 % in ε0;
+    // 1 % leaves room for the weak non-linearity of σ(ε0) (the order of the breaks).
+    assert_eq!(report.stop_reason, "converged", "{}", report.table());
+    assert!((value(0) / 6e9 - 1.0).abs() < 0.01, "E_b = {:e}", value(0));
+    assert!((value(1) / 0.02 - 1.0).abs() < 0.01, "ε0 = {}", value(1));
+    assert!(report.bar_runs <= 25 && report.bar_runs == report.history.len());
+    // The material file holds the fitted values and its provenance.
+    let text = std::fs::read_to_string(dir.join("fitted.toml")).unwrap();
+    let back: Scene = Scene::from_toml(&format!("[particles]\n{text}"), "fitted").unwrap();
+    assert_eq!(back.material.beam_youngs_modulus_pa, value(0));
+    assert_eq!(back.failure.strain_scale, value(1));
+    assert!(text.contains("# target youngs_modulus_pa") && text.contains("calibrate --fit"), "{text}");
+    // The sensitivities have the sign of the physics: E rises with E_b.
+    assert!(report.parameters[0].sensitivity[0].1 > 0.0);
+
+    // A fit file naming a parameter the fit cannot free is refused, naming it.
+    std::fs::write(
+        &fit_path,
+        "bar = \"bar\"\nmaterial_out = \"x.toml\"\n[[free]]\nparameter = \"material.colour\"\nmin = 0\nmax = 1\n",
+    )
+    .unwrap();
+    let e = read_spec(&fit_path).err().unwrap().to_string();
+    assert!(
+        e.contains("free[0].parameter") && e.contains("material.colour") && e.contains("failure.strain_scale"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

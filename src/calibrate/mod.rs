@@ -14,6 +14,7 @@
 
 pub mod fit;
 pub mod impact;
+pub mod inverse;
 pub mod tension;
 
 use std::path::{Path, PathBuf};
@@ -146,7 +147,8 @@ impl Verdict {
 }
 
 /// A target of model.md §5/§9 with the tolerance the check uses.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Serialize, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Target {
     pub value: f64,
     pub tolerance: f64,
@@ -309,6 +311,11 @@ pub struct FailedCheck {
 /// failed ones with their errors in `failed`) is written and returned inside
 /// [`CalibrateError::ChecksFailed`].
 pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateError> {
+    calibrate_scene(base_scene(o.scene.as_deref())?, o)
+}
+
+/// [`calibrate`] with the base scene given (`calibrate --fit` checks its fitted material so).
+pub fn calibrate_scene(base: Scene, o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateError> {
     // Everything that can be checked before a run is: options, the output file, the specimens.
     o.tension.validate()?;
     o.impact.validate()?;
@@ -316,7 +323,6 @@ pub fn calibrate(o: &CalibrateOptions) -> Result<CalibrationReport, CalibrateErr
         crate::output::check_file("--out", path).map_err(CalibrateError::Output)?;
     }
     let wall = std::time::Instant::now();
-    let base = base_scene(o.scene.as_deref())?;
     let wants = |c: Check| o.only.is_none_or(|only| only == c);
     let bar_dir = if wants(Check::Tension) { Some(required(&o.bar_dir, "--bar", "tension")?) } else { None };
     let ball_dir = if wants(Check::Wave) || wants(Check::Contact) {
