@@ -329,3 +329,24 @@ fn calibrate_fit_recovers_the_parameters_a_bar_was_measured_with() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// The same material everywhere: the default scene and every impact scene built on the packed
+/// specimens carry the `[material]`, `[failure]` and `[contact]` that `calibrate --fit` wrote to
+/// materials/c08-lean-concrete.toml (the sweeps take theirs from default.toml).
+#[test]
+fn every_impact_scene_uses_the_fitted_material() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(root.join("materials/c08-lean-concrete.toml")).unwrap();
+    let fitted = Scene::from_toml(&format!("[particles]\n{text}"), "fitted").unwrap();
+    let sections = |s: &Scene| {
+        (
+            toml::to_string(&s.material).unwrap(),
+            toml::to_string(&s.failure).unwrap(),
+            toml::to_string(&s.contact).unwrap(),
+        )
+    };
+    for name in ["default.toml", "default-verlet.toml", "example.toml", "reduced-145.toml", "reduced-200.toml"] {
+        let scene = Scene::load(&root.join("scenes").join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(sections(&scene), sections(&fitted), "scenes/{name} departs from the fitted material");
+    }
+}

@@ -343,3 +343,31 @@ fn an_interrupt_points_to_resume_only_when_a_checkpoint_was_left() {
         }
     }
 }
+
+#[test]
+fn a_run_beyond_its_balance_bound_ends_failed_and_says_why() {
+    // The small breaking ball closes its books to ~1e-4 over 0.3 µs (contact damping, breakage);
+    // a bound of 1e-12 is passed within the first energy samples, so the run must stop there,
+    // end `failed` with reason balance_exceeded, exit non-zero, and keep its outputs readable.
+    let dir = out_dir("balance-bound");
+    let text = small_breaking_scene("time_s = 0.3e-6\nmax_balance_relative_error = 1e-12", "");
+    let scene = write_scene(&dir, &text);
+    let out = dir.join("run");
+    let o = sonofrag(&impact_args(&scene, &out, &["--no-rerun"]));
+    assert!(!o.status.success(), "a run beyond its balance bound exited 0");
+    let e = stderr(&o);
+    assert!(e.contains("end.max_balance_relative_error") && e.contains("1e-12"), "{e}");
+    let s = status(&out);
+    assert_eq!(s["state"], "failed", "{s}");
+    assert_eq!(s["end_reason"], "balance_exceeded", "{s}");
+    assert!(s["error"].as_str().unwrap().contains("energy balance"), "{s}");
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(summary["end_reason"], "balance_exceeded", "{summary}");
+    assert!(summary["simulated_time_s"].as_f64().unwrap() < 0.3e-6);
+    // The same scene with the default bound (1 %) finishes.
+    let scene = write_scene(&dir, &small_breaking_scene("time_s = 0.3e-6", ""));
+    let o = sonofrag(&impact_args(&scene, &dir.join("ok"), &["--no-rerun"]));
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(status(&dir.join("ok"))["state"], "finished");
+}

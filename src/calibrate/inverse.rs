@@ -16,7 +16,7 @@
 //!   why the step is not smaller. A general-purpose optimiser crate was not used: the cost is a
 //!   few expensive runs, and LM on scaled residuals is what such a least-squares calibration needs
 //!   (the analysis fits use the same method, `analysis::lm`).
-//! * **Output.** The fitted `[material]` and `[failure]` sections as a TOML file with its
+//! * **Output.** The fitted `[material]`, `[failure]` and `[contact]` sections as a TOML file with its
 //!   provenance in comments (`material_out`), and a JSON report: every target and the value
 //!   reached, every parameter with its sensitivities ∂(measured)/∂(parameter) at the end, the
 //!   history of every bar run, and the wave and contact checks of the fitted material.
@@ -45,7 +45,7 @@ pub struct FitSpec {
     /// absent).
     #[serde(default)]
     pub ball: Option<PathBuf>,
-    /// Where the fitted `[material]` and `[failure]` sections are written.
+    /// Where the fitted `[material]`, `[failure]` and `[contact]` sections are written.
     pub material_out: PathBuf,
     /// Most bar runs the fit may make.
     #[serde(default = "default_max_bar_runs")]
@@ -519,11 +519,14 @@ pub fn fit(spec: FitSpec, fit_file: &Path, options: &CalibrateOptions) -> Result
         only: if spec.ball.is_some() { None } else { Some(super::Check::Tension) },
         ..options.clone()
     };
-    let checks = match super::calibrate_scene(fitted, &check_options) {
-        Ok(report) => Some(report),
-        Err(CalibrateError::ChecksFailed { report, .. }) => Some(*report),
+    let mut checks = match super::calibrate_scene(fitted, &check_options) {
+        Ok(report) => report,
+        Err(CalibrateError::ChecksFailed { report, .. }) => *report,
         Err(e) => return Err(e),
     };
+    checks.scene = format!("the fitted material ({})", spec.material_out.display());
+    checks.command_line = options.command_line.clone();
+    let checks = Some(checks);
     let report = FitReport {
         program: "sonofrag calibrate --fit".into(),
         program_version: env!("CARGO_PKG_VERSION").into(),
@@ -547,7 +550,8 @@ pub fn fit(spec: FitSpec, fit_file: &Path, options: &CalibrateOptions) -> Result
     Ok(report)
 }
 
-/// The fitted scene's `[material]` and `[failure]` as TOML, with the fit's provenance as comments.
+/// The fitted scene's `[material]`, `[failure]` and `[contact]` as TOML (the material: beams,
+/// thresholds, grain contacts), with the fit's provenance as comments.
 fn write_material(
     path: &Path,
     scene: &Scene,
@@ -561,9 +565,11 @@ fn write_material(
     struct Sections<'a> {
         material: &'a crate::scene::Material,
         failure: &'a crate::scene::Failure,
+        contact: &'a crate::scene::Contact,
     }
-    let body = toml::to_string(&Sections { material: &scene.material, failure: &scene.failure })
-        .map_err(|e| CalibrateError::Measurement(format!("material → TOML: {e}")))?;
+    let body =
+        toml::to_string(&Sections { material: &scene.material, failure: &scene.failure, contact: &scene.contact })
+            .map_err(|e| CalibrateError::Measurement(format!("material → TOML: {e}")))?;
     let mut head = format!(
         "# A material fitted by `sonofrag calibrate --fit {}` (sonofrag {}), {} bar runs.\n\
          # Copy these sections into a scene (or compare them with its own); refit with the same command.\n\
