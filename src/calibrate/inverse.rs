@@ -47,6 +47,10 @@ pub struct FitSpec {
     pub ball: Option<PathBuf>,
     /// Where the fitted `[material]`, `[failure]` and `[contact]` sections are written.
     pub material_out: PathBuf,
+    /// Where the checks of the fitted material are also written, as `sonofrag calibrate --out`
+    /// writes them (optional).
+    #[serde(default)]
+    pub calibration_out: Option<PathBuf>,
     /// Most bar runs the fit may make.
     #[serde(default = "default_max_bar_runs")]
     pub max_bar_runs: usize,
@@ -268,6 +272,7 @@ pub fn read_spec(path: &Path) -> Result<FitSpec, CalibrateError> {
     spec.ball = spec.ball.as_deref().map(rebase);
     spec.bar = rebase(&spec.bar);
     spec.material_out = rebase(&spec.material_out);
+    spec.calibration_out = spec.calibration_out.as_deref().map(rebase);
     if spec.free.is_empty() {
         return Err(CalibrateError::invalid("free", "[]", "at least one [[free]] parameter"));
     }
@@ -404,6 +409,9 @@ pub fn fit(spec: FitSpec, fit_file: &Path, options: &CalibrateOptions) -> Result
     options.tension.validate()?;
     options.impact.validate()?;
     crate::output::check_file("material_out", &spec.material_out).map_err(CalibrateError::Output)?;
+    if let Some(path) = &spec.calibration_out {
+        crate::output::check_file("calibration_out", path).map_err(CalibrateError::Output)?;
+    }
     if let Some(path) = &options.out {
         crate::output::check_file("--out", path).map_err(CalibrateError::Output)?;
     }
@@ -526,6 +534,11 @@ pub fn fit(spec: FitSpec, fit_file: &Path, options: &CalibrateOptions) -> Result
     };
     checks.scene = format!("the fitted material ({})", spec.material_out.display());
     checks.command_line = options.command_line.clone();
+    if let Some(path) = &spec.calibration_out {
+        let text = serde_json::to_string_pretty(&checks).expect("serialisable report");
+        std::fs::write(path, text + "\n")
+            .map_err(|e| CalibrateError::Io { path: path.display().to_string(), source: e })?;
+    }
     let checks = Some(checks);
     let report = FitReport {
         program: "sonofrag calibrate --fit".into(),

@@ -298,15 +298,7 @@ fn ledger_integrals(l: &EnergyLedger) -> [WorkIntegral; LEDGER_INTEGRALS] {
 }
 
 fn powers_values(p: &Powers) -> [f64; LEDGER_INTEGRALS] {
-    [
-        p.plate_w,
-        p.contact_damping_w,
-        p.plate_damping_w,
-        p.friction_w,
-        p.background_damping_w,
-        p.external_w,
-        p.beam_damping_w,
-    ]
+    EnergyLedger::values(p)
 }
 
 /// A reader of exact byte counts that keeps the CRC of everything it read and the name of the

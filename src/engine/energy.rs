@@ -124,7 +124,8 @@ impl EnergyLedger {
         ]
     }
 
-    fn values(p: &Powers) -> [f64; LEDGER_INTEGRALS] {
+    /// Every power, in the order of [`EnergyLedger::integrals`] and of the checkpoint layout.
+    pub(crate) fn values(p: &Powers) -> [f64; LEDGER_INTEGRALS] {
         [
             p.plate_w,
             p.contact_damping_w,
