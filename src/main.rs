@@ -638,37 +638,38 @@ fn run_command(command: Command) -> ExitCode {
             if let Some(fit_file) = fit {
                 use sonofrag::calibrate::inverse;
                 let result = inverse::read_spec(&fit_file).and_then(|spec| inverse::fit(spec, &fit_file, &options));
-                return match result {
-                    Ok(report) => {
-                        sonofrag::out!("{}", report.table());
+                return calibrate_outcome(
+                    result.map(|report| {
+                        let mut text = report.table();
                         if let Some(checks) = &report.checks {
-                            sonofrag::out!("checks of the fitted material:\n{}", checks.table());
+                            text += &format!("checks of the fitted material:\n{}", checks.table());
                         }
-                        sonofrag::outln!("material in {}", report.material_out);
-                        if let Some(out) = out {
-                            sonofrag::outln!("report in {}", out.display());
-                        }
-                        ExitCode::SUCCESS
-                    }
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        ExitCode::FAILURE
-                    }
-                };
+                        text + &format!("material in {}\n", report.material_out)
+                    }),
+                    out.as_deref(),
+                );
             }
-            match calibrate(&options) {
-                Ok(report) => {
-                    sonofrag::out!("{}", report.table());
-                    if let Some(out) = out {
-                        sonofrag::outln!("report in {}", out.display());
-                    }
-                    ExitCode::SUCCESS
-                }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::FAILURE
-                }
+            calibrate_outcome(calibrate(&options).map(|report| report.table()), out.as_deref())
+        }
+    }
+}
+
+/// Prints a calibration's table and where its report went, or its error.
+fn calibrate_outcome(
+    result: Result<String, sonofrag::calibrate::CalibrateError>,
+    out: Option<&std::path::Path>,
+) -> ExitCode {
+    match result {
+        Ok(table) => {
+            sonofrag::out!("{table}");
+            if let Some(out) = out {
+                sonofrag::outln!("report in {}", out.display());
             }
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::FAILURE
         }
     }
 }
