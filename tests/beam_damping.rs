@@ -1,5 +1,5 @@
 //! Beam damping against the analytic decay of a damped two-sphere oscillator, one test per mode
-//! (`engine::beam::damping_time_constants`, docs/decisions/engine.md "Beam damping"), and the
+//! (`engine::beam::damping_time_constants`, docs/decisions.md, "Beam damping"), and the
 //! time-step guard against viscous rates beyond stability.
 //!
 //! Two equal free spheres of diameter L = 0.5 mm joined by one Table I beam (d = L, E = G =

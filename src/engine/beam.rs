@@ -381,7 +381,7 @@ fn generalized_load<L: Lane>(
 }
 
 /// Damping ratios of a beam's three two-sphere modes (the scene's `material.beam_damping_ratio_*`;
-/// docs/decisions/engine.md "Beam damping").
+/// docs/decisions.md, "Beam damping").
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct BeamDamping {
     /// ζ of the axial mode: the two spheres oscillating along the chord.
