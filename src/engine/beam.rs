@@ -164,7 +164,7 @@ struct ExactAngle<L: Lane> {
 impl<L: Lane> ExactAngle<L> {
     /// Replaces the series result of every lane outside the series' range. The test is one
     /// vector comparison; the rare lanes it finds are redone out of line (`exact_rotation`), so
-    /// that the kernel's hot loop stays small (docs/performance.md, session 8).
+    /// that the kernel's hot loop stays small (docs/performance.md).
     #[inline(always)]
     fn fix(&self, phi: &mut V3<L>, theta2: &mut L) {
         let outside = outside_series(self.c, self.s2);

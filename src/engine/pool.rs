@@ -3,7 +3,7 @@
 //! A step makes about ten parallel passes (predictor, beams, contacts, gather, corrector, …).
 //! Called from a thread outside the pool, each pass is handed to the pool while the caller sleeps
 //! until it is done: two context switches per pass, which cost 15–27 % of a one-thread step and
-//! 5–11 % of a two-thread one on the default specimen (docs/performance.md, session 7). Called
+//! 5–11 % of a two-thread one on the default specimen (docs/performance.md). Called
 //! from a worker, a pass runs in place and the other workers steal from it.
 
 /// Runs `f` on a worker of a rayon pool with as many threads as the current pool (the global

@@ -55,7 +55,7 @@ fn taylor<T: Copy + std::ops::AddAssign>(r: &mut [T; 6]) {
 /// The translational r2..r5 of a particle that no force reaches (a fragment in flight) decay
 /// geometrically, step after step, through the subnormal range; on x86 every operation with a
 /// subnormal result costs a microcode assist of ~100 cycles, which made the corrector 2.3×
-/// slower late in the default run (docs/performance.md, session 7). Flushed, they reach an exact
+/// slower late in the default run (docs/performance.md). Flushed, they reach an exact
 /// 0 and stay there. A subnormal is below half an ulp of any position or velocity it could be
 /// added to, so no particle's state changes by it (the default run's final state is
 /// byte-identical). The flush is done here, not by the CPU's FTZ/DAZ mode, so that every thread

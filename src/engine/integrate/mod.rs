@@ -12,7 +12,7 @@ use super::state::Particles;
 /// Particles per parallel task of the integrators' passes. Each task is one plain loop over its
 /// particles, so the per-particle body is compiled into that loop. A parallel iterator over single
 /// particles called the body once per particle, out of line: the Gear corrector took 0.62 ms a
-/// step instead of 0.40–0.46 (docs/performance.md, session 8). Any size of a few hundred or more
+/// step instead of 0.40–0.46 (docs/performance.md). Any size of a few hundred or more
 /// does; 512 and 2048 measured the same.
 const CHUNK: usize = 512;
 
